@@ -1,0 +1,1 @@
+"""The companion's application layer: the flight loop, logging, console, reports and the CLI."""

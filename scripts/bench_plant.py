@@ -1,0 +1,8 @@
+"""Simulator speed benchmark: a thin wrapper over ``ftc bench plant`` (see sitl/bench.py)."""
+
+import sys
+
+from companion.app.cli import main
+
+if __name__ == "__main__":
+    sys.exit(main(["bench", "plant", *sys.argv[1:]]))

@@ -1,0 +1,159 @@
+"""The simulated vehicle's plant: motors and the 6-DOF rigid body, integrated with RK4.
+
+One :meth:`Plant.step` advances the plant by ``dt`` (≥ 400 Hz in the world):
+
+1. motors — each PWM command is saturated to the rotor's range and passed through the motor's
+   first-order lag (exact discretisation ``x += (1 − e^(−dt/τ))·(u − x)``, held over the step);
+   a stuck motor keeps its lagged command; each motor's thrust and torque are scaled by its
+   effectiveness l_i (SPEC §6, 0 = complete failure);
+2. rigid body — :meth:`companion.model.rigid_body.RigidBody.derivative` (eq 2.24 / 4.1, full
+   kinematics, no small angles) integrated by classical RK4, the quaternion renormalised after;
+3. ground — flat ground at NED z = 0 (the vehicle's reference point rests there). A vehicle at
+   or below the ground moving down stops: it is put back on the ground, level with its yaw
+   kept, with zero velocity and rates (like ArduPilot SITL's on-ground handling). It lifts off
+   as soon as the thrust exceeds the weight. The specific force is the mean acceleration over
+   the step minus gravity, so a vehicle resting on the ground reads ≈ [0, 0, −g].
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+from companion.model.frames import euler_from_quat, quat_from_euler, rotate_ned_to_body
+from companion.model.params import VehicleParams
+from sitl.physics.state import MotorTruth, TruthState
+
+_ZERO3 = (0.0, 0.0, 0.0)
+
+
+class Plant:
+    """Motors + rigid body of one vehicle, stepped at a fixed rate."""
+
+    def __init__(
+        self,
+        vehicle: VehicleParams,
+        rate_hz: float,
+        position_ned: Sequence[float] = _ZERO3,
+        yaw_rad: float = 0.0,
+        pwm_us: Sequence[float] | None = None,
+    ) -> None:
+        if not rate_hz >= 400.0:
+            raise ValueError(f"plant rate {rate_hz} Hz is below the 400 Hz minimum (SPEC §1)")
+        self.vehicle = vehicle
+        self.dt = 1.0 / rate_hz
+        self.t = 0.0
+        n = vehicle.n_motors
+        rotor = vehicle.rotor
+        tau = vehicle.motor_time_constant_s
+        self._lag_gain = 1.0 if tau == 0.0 else 1.0 - math.exp(-self.dt / tau)
+        self._pwm_lo, self._pwm_hi = rotor.pwm_min_us, rotor.pwm_max_us
+        initial = [self._pwm_lo] * n if pwm_us is None else [float(p) for p in pwm_us]
+        if len(initial) != n:
+            raise ValueError(f"{vehicle.name} has {n} motors, got {len(initial)} PWM values")
+        self._pwm_cmd = list(initial)
+        self._pwm_state = list(initial)
+        self._effectiveness = [1.0] * n
+        self._speed = [0.0] * n
+        self._healthy_thrust = [0.0] * n
+        self._thrust = [0.0] * n
+        qw, qx, qy, qz = quat_from_euler(0.0, 0.0, yaw_rad)
+        self.state: list[float] = [*map(float, position_ned), 0.0, 0.0, 0.0, qw, qx, qy, qz,
+                                   0.0, 0.0, 0.0]
+        self._specific_force = (0.0, 0.0, -vehicle.body.gravity_m_s2)
+        self.on_ground = self.state[2] >= 0.0
+        if self.on_ground:
+            self.state[2] = 0.0
+
+    def step(
+        self,
+        pwm_us: Sequence[float],
+        effectiveness: Sequence[float],
+        stuck: Sequence[bool],
+        wind_ned: Sequence[float] = _ZERO3,
+        force_ned: Sequence[float] = _ZERO3,
+    ) -> None:
+        """Advance by one step with motor commands ``pwm_us`` (µs, vehicle motor order),
+        per-motor effectiveness l_i ∈ [0, 1], stuck flags, the air's NED velocity (m/s) and an
+        external NED force (N)."""
+        rotor = self.vehicle.rotor
+        lo, hi, gain = self._pwm_lo, self._pwm_hi, self._lag_gain
+        thrusts: list[float] = []
+        torques: list[float] = []
+        for i, cmd in enumerate(pwm_us):
+            if not stuck[i]:
+                cmd = lo if not math.isfinite(cmd) else min(hi, max(lo, cmd))
+                self._pwm_cmd[i] = cmd
+                self._pwm_state[i] += gain * (cmd - self._pwm_state[i])
+            l_i = effectiveness[i]
+            f, tau, omega = rotor.outputs(self._pwm_state[i])
+            self._healthy_thrust[i] = f
+            self._thrust[i] = l_i * f
+            self._effectiveness[i] = l_i
+            self._speed[i] = math.sqrt(l_i) * omega
+            thrusts.append(l_i * f)
+            torques.append(l_i * tau)
+        airframe = self.vehicle.airframe
+        wrench = airframe.wrench(thrusts, torques)
+        omega_r = airframe.residual_rotor_speed(self._speed)
+        self._integrate(wrench, force_ned, wind_ned, omega_r)
+
+    def _integrate(self, wrench: Sequence[float], force_ned: Sequence[float],
+                   wind_ned: Sequence[float], omega_r: float) -> None:
+        body = self.vehicle.body
+        dt = self.dt
+        s0 = self.state
+        f = body.derivative
+        k1 = f(s0, wrench, force_ned, wind_ned, omega_r)
+        s = [a + 0.5 * dt * b for a, b in zip(s0, k1)]
+        k2 = f(s, wrench, force_ned, wind_ned, omega_r)
+        s = [a + 0.5 * dt * b for a, b in zip(s0, k2)]
+        k3 = f(s, wrench, force_ned, wind_ned, omega_r)
+        s = [a + dt * b for a, b in zip(s0, k3)]
+        k4 = f(s, wrench, force_ned, wind_ned, omega_r)
+        h6 = dt / 6.0
+        new = [a + h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+               for a, b1, b2, b3, b4 in zip(s0, k1, k2, k3, k4)]
+        norm = math.sqrt(new[6] ** 2 + new[7] ** 2 + new[8] ** 2 + new[9] ** 2)
+        for i in range(6, 10):
+            new[i] /= norm
+        self.on_ground = new[2] >= 0.0 and new[5] >= 0.0
+        if self.on_ground:
+            self._rest_on_ground(new)
+        accel = ((new[3] - s0[3]) / dt, (new[4] - s0[4]) / dt,
+                 (new[5] - s0[5]) / dt - body.gravity_m_s2)
+        self._specific_force = rotate_ned_to_body(new[6:10], accel)
+        self.state = new
+        self.t += dt
+
+    @staticmethod
+    def _rest_on_ground(s: list[float]) -> None:
+        yaw = euler_from_quat(s[6:10])[2]
+        s[2] = 0.0
+        s[3] = s[4] = s[5] = 0.0
+        s[6:10] = quat_from_euler(0.0, 0.0, yaw)
+        s[10] = s[11] = s[12] = 0.0
+
+    def truth(self) -> TruthState:
+        """Ground truth after the last step."""
+        s = self.state
+        return TruthState(
+            t=self.t,
+            position_ned=(s[0], s[1], s[2]),
+            velocity_ned=(s[3], s[4], s[5]),
+            quaternion=(s[6], s[7], s[8], s[9]),
+            rates_body=(s[10], s[11], s[12]),
+            specific_force_body=self._specific_force,
+            on_ground=self.on_ground,
+        )
+
+    def motors(self) -> MotorTruth:
+        """Per-motor truth after the last step."""
+        return MotorTruth(
+            pwm_us=tuple(self._pwm_cmd),
+            healthy_thrust_n=tuple(self._healthy_thrust),
+            thrust_n=tuple(self._thrust),
+            effectiveness=tuple(self._effectiveness),
+            speed_rad_s=tuple(self._speed),
+        )
+
