@@ -60,6 +60,7 @@ class VehicleParams:
     wind_force_coefficient: float
     effective_area_m2: tuple[float, float, float]
     torque_limits: TorqueLimits | None
+    servo_channels: tuple[int, ...]   # ArduPilot SERVOn (1-based) driving each of our motors
     airframe: Airframe
     body: RigidBody
     source: str
@@ -160,6 +161,15 @@ def load_vehicle(path: str | Path) -> VehicleParams:
             yaw_nm=limits_t.number("yaw_torque_nm", 0.0, 100.0, lo_open=True),
         )
         limits_t.finish()
+    n_motors = len(Airframe.build(frame, arm, 1.0, 1.0).x_m)
+    servo_channels = tuple(range(1, n_motors + 1))
+    ardupilot_t = root.table("ardupilot", optional=True)
+    if ardupilot_t is not None:
+        channels = ardupilot_t.vector("servo_channels", n_motors, 1, 32)
+        if any(c != int(c) for c in channels) or len(set(channels)) != n_motors:
+            raise ardupilot_t.error("servo_channels", "must be distinct whole SERVO numbers in [1, 32]")
+        servo_channels = tuple(int(c) for c in channels)
+        ardupilot_t.finish()
     root.finish()
 
     airframe = Airframe.build(frame, arm, coax_eff, shape)
@@ -173,7 +183,8 @@ def load_vehicle(path: str | Path) -> VehicleParams:
         name=name, frame=frame, mass_kg=mass, arm_length_m=arm, inertia_kg_m2=inertia,
         rotor=rotor, rotor_inertia_kg_m2=rotor_inertia, motor_time_constant_s=motor_tau,
         coaxial_efficiency=coax_eff, shape_factor=shape, wind_force_coefficient=wind_coeff,
-        effective_area_m2=area, torque_limits=limits, airframe=airframe, body=body,
+        effective_area_m2=area, torque_limits=limits, servo_channels=servo_channels,
+        airframe=airframe, body=body,
         source=str(path),
     )
     max_total = sum(e * rotor.f_max_n for e in airframe.thrust_factor)
