@@ -73,7 +73,7 @@ class World:
         t0 = self.t
         n = self.vehicle.n_motors
         effectiveness = self.faults.motor_effectiveness(n, t0)
-        stuck = [self.faults.motor_stuck(i, t0) for i in range(n)]
+        stuck = self.faults.motors_stuck(n, t0)
         if self.wind is not None:
             s = self.plant.state
             air = self.air_velocity_ned

@@ -182,6 +182,12 @@ class FaultSchedule:
                     effectiveness[index] *= fault.value[0] if fault.kind == "effectiveness" else 0.0
         return tuple(effectiveness)
 
+    def motors_stuck(self, n_motors: int, t: float) -> tuple[bool, ...]:
+        """:meth:`motor_stuck` of each of ``n_motors`` motors at ``t``."""
+        if not self._motor:
+            return (False,) * n_motors
+        return tuple(self.motor_stuck(i, t) for i in range(n_motors))
+
     def motor_stuck(self, index: int, t: float) -> bool:
         """Whether motor ``index`` (0-based) is stuck at ``t``: the plant then holds its output
         at the value it had when the fault started."""

@@ -29,10 +29,10 @@ class QuadraticRotor:
     f_max_n: float        # thrust at full command, N
     pwm_min_us: float
     pwm_max_us: float
+    omega_max_rad_s: float = field(init=False)   # ω at full command: f_max = K_f·ω_max²
 
-    @property
-    def omega_max_rad_s(self) -> float:
-        return math.sqrt(self.f_max_n / self.k_f)
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "omega_max_rad_s", math.sqrt(self.f_max_n / self.k_f))
 
     def _throttle(self, pwm_us: float) -> float:
         span = self.pwm_max_us - self.pwm_min_us

@@ -105,9 +105,10 @@ class Plant:
         s0 = self.state
         f = body.derivative
         k1 = f(s0, wrench, force_ned, wind_ned, omega_r)
-        s = [a + 0.5 * dt * b for a, b in zip(s0, k1)]
+        half = 0.5 * dt
+        s = [a + half * b for a, b in zip(s0, k1)]
         k2 = f(s, wrench, force_ned, wind_ned, omega_r)
-        s = [a + 0.5 * dt * b for a, b in zip(s0, k2)]
+        s = [a + half * b for a, b in zip(s0, k2)]
         k3 = f(s, wrench, force_ned, wind_ned, omega_r)
         s = [a + dt * b for a, b in zip(s0, k3)]
         k4 = f(s, wrench, force_ned, wind_ned, omega_r)
