@@ -61,6 +61,7 @@ class VehicleParams:
     effective_area_m2: tuple[float, float, float]
     torque_limits: TorqueLimits | None
     servo_channels: tuple[int, ...]   # ArduPilot SERVOn (1-based) driving each of our motors
+    ardupilot_frame: tuple[int, int]  # ArduPilot FRAME_CLASS, FRAME_TYPE of this airframe
     airframe: Airframe
     body: RigidBody
     source: str
@@ -163,8 +164,11 @@ def load_vehicle(path: str | Path) -> VehicleParams:
         limits_t.finish()
     n_motors = len(Airframe.build(frame, arm, 1.0, 1.0).x_m)
     servo_channels = tuple(range(1, n_motors + 1))
+    ardupilot_frame = (4 if frame == "x8" else 1, 1)   # OCTAQUAD or QUAD, X
     ardupilot_t = root.table("ardupilot", optional=True)
     if ardupilot_t is not None:
+        ardupilot_frame = (ardupilot_t.integer("frame_class", 0, 20, default=ardupilot_frame[0]),
+                           ardupilot_t.integer("frame_type", 0, 20, default=ardupilot_frame[1]))
         channels = ardupilot_t.vector("servo_channels", n_motors, 1, 32)
         if any(c != int(c) for c in channels) or len(set(channels)) != n_motors:
             raise ardupilot_t.error("servo_channels", "must be distinct whole SERVO numbers in [1, 32]")
@@ -184,7 +188,7 @@ def load_vehicle(path: str | Path) -> VehicleParams:
         rotor=rotor, rotor_inertia_kg_m2=rotor_inertia, motor_time_constant_s=motor_tau,
         coaxial_efficiency=coax_eff, shape_factor=shape, wind_force_coefficient=wind_coeff,
         effective_area_m2=area, torque_limits=limits, servo_channels=servo_channels,
-        airframe=airframe, body=body,
+        ardupilot_frame=ardupilot_frame, airframe=airframe, body=body,
         source=str(path),
     )
     max_total = sum(e * rotor.f_max_n for e in airframe.thrust_factor)

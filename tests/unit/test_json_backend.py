@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from companion.faults import Fault
-from companion.model.params import GRAVITY_M_S2, VehicleParams, load_named_vehicle
+from companion.model.params import GRAVITY_M_S2, VehicleParams
 from sitl.json_backend import (
     ardupilot_servo_map,
     NO_RANGE_M,
