@@ -79,6 +79,7 @@ from typing import Protocol
 from companion.config import ConfigError
 from companion.model.frames import euler_from_quat
 from companion.model.params import VehicleParams, load_named_vehicle
+from companion.model.servo_map import ServoMap
 from companion.samples import RangeSample, Sample
 from sitl.physics.state import TruthState
 from sitl.sensors.suite import default_sensor_config_path, load_sensor_config
@@ -102,13 +103,6 @@ DEFAULT_RATE_HZ = 1200.0
 MAX_RANGEFINDERS = 6
 #: a rangefinder distance meaning "no data" to ArduPilot
 NO_RANGE_M = -1.0
-
-def ardupilot_servo_map(vehicle: VehicleParams) -> tuple[int, ...]:
-    """SERVO channel (0-based) driving each of our motors: the vehicle config's
-    ``[ardupilot] servo_channels`` (1-based; for the X8, ArduPilot's OctaQuad X order matched to
-    the thesis motor of the same arm and spin, see configs/vehicles/modulo_x8.toml)."""
-    return tuple(c - 1 for c in vehicle.servo_channels)
-
 
 _RECV_BYTES = 2048
 
@@ -148,27 +142,6 @@ def encode_servo_packet(packet: ServoPacket) -> bytes:
     if magic is None:
         raise PacketError(f"{len(packet.pwm_us)} channels, expected 16 or 32")
     return _PACKETS[magic].pack(magic, packet.frame_rate, packet.frame_count, *packet.pwm_us)
-
-
-def check_servo_map(servo_map: Sequence[int], n_motors: int) -> tuple[int, ...]:
-    """``servo_map`` as a tuple, checked: one distinct channel in 0..31 for each motor."""
-    channels = tuple(servo_map)
-    if len(channels) != n_motors:
-        raise ValueError(f"servo map {channels} has {len(channels)} channels, "
-                         f"the vehicle has {n_motors} motors")
-    if len(set(channels)) != len(channels) or not all(0 <= c < 32 for c in channels):
-        raise ValueError(f"servo map {channels} must name distinct channels in 0..31")
-    return channels
-
-
-def motor_pwm(packet: ServoPacket, servo_map: Sequence[int]) -> tuple[float, ...]:
-    """Our motors' PWM (µs, our motor order) from a servo packet: ``pwm[servo_map[i]]``."""
-    n = len(packet.pwm_us)
-    missing = [c for c in servo_map if c >= n]
-    if missing:
-        raise PacketError(f"servo map needs channel {missing[0] + 1} but the packet has {n} "
-                          "(set SERVO_32_ENABLE 1)")
-    return tuple(float(packet.pwm_us[c]) for c in servo_map)
 
 
 def encode_fdm(timestamp_s: float, truth: TruthState, ranges_m: Sequence[float],
@@ -230,7 +203,8 @@ class JsonBackend:
     """Serves one world to ArduPilot SITL over SIM_JSON (see the module docstring).
 
     ``world_factory`` builds a fresh world (one per episode; the first at construction);
-    ``servo_map[i]`` is the SERVO channel (0-based) driving our motor i (default: identity);
+    ``servo_map`` says which SERVO channel drives each of our motors (default: the vehicle's,
+    ``[ardupilot] servo_channels`` of its config: ArduPilot's OctaQuad X order for the X8);
     ``n_rangefinders`` lidar instances are sent as rng_1..; the socket binds ``host`` (loopback
     only) on ``port``, default ArduPilot's port of ``instance`` (0 picks a free port).
     :meth:`handle` is the protocol without sockets; :meth:`serve` is the UDP loop.
@@ -239,7 +213,7 @@ class JsonBackend:
     def __init__(
         self,
         world_factory: Callable[[], SimWorld],
-        servo_map: Sequence[int] | None = None,
+        servo_map: ServoMap | None = None,
         *,
         instance: int = 0,
         host: str = "127.0.0.1",
@@ -254,8 +228,11 @@ class JsonBackend:
         self._factory = world_factory
         self.world = world_factory()
         n_motors = self.world.vehicle.n_motors
-        self.servo_map = check_servo_map(range(n_motors) if servo_map is None else servo_map,
-                                         n_motors)
+        self.servo_map = self.world.vehicle.servo_map if servo_map is None else servo_map
+        if len(self.servo_map.channels) != n_motors:
+            raise ValueError(f"servo map {self.servo_map.channels} has "
+                             f"{len(self.servo_map.channels)} channels, the vehicle has "
+                             f"{n_motors} motors")
         self.range_timeout_s = range_timeout_s
         self.stats = BackendStats()
         self._n_rangefinders = n_rangefinders
@@ -304,11 +281,18 @@ class JsonBackend:
                 replies += 1
         return self.stats
 
+    def _motor_pwm(self, packet: ServoPacket) -> tuple[float, ...]:
+        """Our motors' PWM (µs, our motor order) from a servo packet."""
+        try:
+            return self.servo_map.from_servo(packet.pwm_us)
+        except ValueError as exc:
+            raise PacketError(f"{exc} (set SERVO_32_ENABLE 1)") from None
+
     def handle(self, data: bytes, source: object) -> bytes | None:
         """The reply to one datagram from ``source``, or ``None`` for a bad one (counted)."""
         try:
             packet = decode_servo_packet(data)
-            pwm = motor_pwm(packet, self.servo_map)
+            pwm = self._motor_pwm(packet)
         except PacketError as exc:
             self.stats.bad_packets += 1
             log.debug("ignored datagram from %s: %s", source, exc)
@@ -360,7 +344,7 @@ class JsonBackend:
 
 def _servo_map_arg(text: str) -> tuple[int, ...]:
     try:
-        return tuple(int(c) - 1 for c in text.split(","))
+        return tuple(int(c) for c in text.split(","))
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of "
                                          "SERVO numbers") from None
@@ -390,7 +374,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         vehicle = load_named_vehicle(args.vehicle)
         sensors = load_sensor_config(default_sensor_config_path())
-        servo_map = args.servo_map or ardupilot_servo_map(vehicle)
+        servo_map = vehicle.servo_map
+        if args.servo_map is not None:
+            servo_map = ServoMap(args.servo_map, servo_map.frame_class, servo_map.frame_type)
         backend = JsonBackend(lambda: World(vehicle, sensors, seed=args.seed, rate_hz=args.rate),
                               servo_map, instance=args.instance)
     except (ConfigError, ValueError, OSError) as exc:
@@ -399,7 +385,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     with backend:
         host, port = backend.address
         log.info("%s at %g Hz on udp %s:%d, servo map %s", vehicle.name, args.rate, host, port,
-                 ",".join(str(c + 1) for c in backend.servo_map))
+                 ",".join(str(c) for c in backend.servo_map.channels))
         try:
             backend.serve()
         except KeyboardInterrupt:

@@ -19,6 +19,7 @@ from companion.config import ConfigTable, load_toml
 from companion.model.airframe import FRAMES, Airframe
 from companion.model.rigid_body import RigidBody
 from companion.model.rotors import PolynomialRotor, QuadraticRotor, RotorMap
+from companion.model.servo_map import ServoMap
 
 #: Standard gravity, m/s².
 GRAVITY_M_S2 = 9.80665
@@ -60,8 +61,7 @@ class VehicleParams:
     wind_force_coefficient: float
     effective_area_m2: tuple[float, float, float]
     torque_limits: TorqueLimits | None
-    servo_channels: tuple[int, ...]   # ArduPilot SERVOn (1-based) driving each of our motors
-    ardupilot_frame: tuple[int, int]  # ArduPilot FRAME_CLASS, FRAME_TYPE of this airframe
+    servo_map: ServoMap               # ArduPilot SERVO output of each motor, FRAME_CLASS/TYPE
     airframe: Airframe
     body: RigidBody
     source: str
@@ -163,16 +163,19 @@ def load_vehicle(path: str | Path) -> VehicleParams:
         )
         limits_t.finish()
     n_motors = len(Airframe.build(frame, arm, 1.0, 1.0).x_m)
-    servo_channels = tuple(range(1, n_motors + 1))
-    ardupilot_frame = (4 if frame == "x8" else 1, 1)   # OCTAQUAD or QUAD, X
+    servo_map = ServoMap.identity(n_motors, 4 if frame == "x8" else 1, 1)  # OCTAQUAD/QUAD, X
     ardupilot_t = root.table("ardupilot", optional=True)
     if ardupilot_t is not None:
-        ardupilot_frame = (ardupilot_t.integer("frame_class", 0, 20, default=ardupilot_frame[0]),
-                           ardupilot_t.integer("frame_type", 0, 20, default=ardupilot_frame[1]))
-        channels = ardupilot_t.vector("servo_channels", n_motors, 1, 32)
-        if any(c != int(c) for c in channels) or len(set(channels)) != n_motors:
-            raise ardupilot_t.error("servo_channels", "must be distinct whole SERVO numbers in [1, 32]")
-        servo_channels = tuple(int(c) for c in channels)
+        frame_class = ardupilot_t.integer("frame_class", 0, 20, default=servo_map.frame_class)
+        frame_type = ardupilot_t.integer("frame_type", 0, 20, default=servo_map.frame_type)
+        channels = ardupilot_t.vector("servo_channels", n_motors, 1, 32,
+                                      default=tuple(map(float, servo_map.channels)))
+        try:
+            if any(c != int(c) for c in channels):
+                raise ValueError("servo channels must be whole numbers")
+            servo_map = ServoMap(tuple(int(c) for c in channels), frame_class, frame_type)
+        except ValueError as exc:
+            raise ardupilot_t.error("servo_channels", str(exc)) from None
         ardupilot_t.finish()
     root.finish()
 
@@ -187,8 +190,8 @@ def load_vehicle(path: str | Path) -> VehicleParams:
         name=name, frame=frame, mass_kg=mass, arm_length_m=arm, inertia_kg_m2=inertia,
         rotor=rotor, rotor_inertia_kg_m2=rotor_inertia, motor_time_constant_s=motor_tau,
         coaxial_efficiency=coax_eff, shape_factor=shape, wind_force_coefficient=wind_coeff,
-        effective_area_m2=area, torque_limits=limits, servo_channels=servo_channels,
-        ardupilot_frame=ardupilot_frame, airframe=airframe, body=body,
+        effective_area_m2=area, torque_limits=limits, servo_map=servo_map,
+        airframe=airframe, body=body,
         source=str(path),
     )
     max_total = sum(e * rotor.f_max_n for e in airframe.thrust_factor)

@@ -3,9 +3,8 @@
 Owns: :class:`Mixer` (AP_MotorsMatrix's mixing and saturation handling, the thrust → PWM
 output stage, motor-loss detection and thrust boost), :class:`ThrustLossCheck` (ArduCopter's
 trigger of thrust boost), their settings (:class:`MotorConfig`,
-section ``motors`` of ``configs/ardupilot/gains.toml``) and :class:`OutputMap`, the table
-between our motor numbering and ArduPilot's motor/SERVO channel numbering (tables
-``output_map.FRAME`` of the same file).
+section ``motors`` of ``configs/ardupilot/gains.toml``). The table between our motor numbering
+and ArduPilot's SERVO channels is the vehicle's :class:`companion.model.servo_map.ServoMap`.
 
 Checked against ArduPilot's source (our own code, not a copy):
 
@@ -302,37 +301,3 @@ class ThrustLossCheck:
         self._time = 0.0
         mixer.set_thrust_boost(True)
         return True
-
-
-@dataclass(frozen=True, slots=True)
-class OutputMap:
-    """Our motor i (vehicle order, 1-based) ↔ ArduPilot motor / SERVO channel number.
-
-    With ArduPilot's default ``SERVOn_FUNCTION = 33 + n − 1`` (Motor n on output n), the
-    ArduPilot motor number is the SERVO channel. ``frame_class``/``frame_type`` are the
-    ``FRAME_CLASS``/``FRAME_TYPE`` parameter values of that ArduPilot frame.
-    """
-
-    frame: str
-    frame_class: int
-    frame_type: int
-    servo_channel: tuple[int, ...]   # servo_channel[i − 1] = ArduPilot motor of our motor i
-
-    @classmethod
-    def for_vehicle(cls, vehicle: VehicleParams) -> "OutputMap":
-        """The vehicle config's ``[ardupilot]`` table (frame_class, frame_type, servo_channels)."""
-        return cls(frame=vehicle.frame, frame_class=vehicle.ardupilot_frame[0],
-                   frame_type=vehicle.ardupilot_frame[1], servo_channel=vehicle.servo_channels)
-
-    def to_servo(self, values: Sequence[float]) -> tuple[float, ...]:
-        """Per-motor values in our order → in SERVO channel order (SERVO_OUTPUT_RAW)."""
-        out = [0.0] * len(self.servo_channel)
-        for value, channel in zip(values, self.servo_channel, strict=True):
-            out[channel - 1] = value
-        return tuple(out)
-
-    def from_servo(self, values: Sequence[float]) -> tuple[float, ...]:
-        """Per-channel values in SERVO order → in our motor order."""
-        if len(values) < len(self.servo_channel):
-            raise ValueError(f"need {len(self.servo_channel)} channels, got {len(values)}")
-        return tuple(values[channel - 1] for channel in self.servo_channel)

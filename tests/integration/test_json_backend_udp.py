@@ -18,7 +18,7 @@ from collections.abc import Iterator
 import pytest
 
 from companion.model.params import GRAVITY_M_S2, VehicleParams
-from sitl.json_backend import JsonBackend, ServoPacket, ardupilot_servo_map, encode_servo_packet
+from sitl.json_backend import JsonBackend, ServoPacket, encode_servo_packet
 from sitl.sensors.suite import default_sensor_config_path, load_sensor_config
 from sitl.world import World
 
@@ -87,12 +87,9 @@ def serve() -> Iterator:
         assert not thread.is_alive()
 
 
-def ap_servos(vehicle: VehicleParams, servo_map, delta_us: float = 0.0) -> list[float]:
-    """The vehicle's hover PWM (+ ``delta_us``) laid out on ArduPilot's SERVO channels."""
-    servos = [0.0] * len(servo_map)
-    for motor, channel in enumerate(servo_map):
-        servos[channel] = vehicle.hover_pwm_us()[motor] + delta_us
-    return servos
+def ap_servos(vehicle: VehicleParams, delta_us: float = 0.0) -> list[float]:
+    """The vehicle's hover PWM (+ ``delta_us``) laid out on its ArduPilot SERVO channels."""
+    return list(vehicle.servo_map.to_servo([p + delta_us for p in vehicle.hover_pwm_us()]))
 
 
 def test_reply_framing_units_and_clock_at_rest(serve, tarot) -> None:
@@ -113,16 +110,15 @@ def test_reply_framing_units_and_clock_at_rest(serve, tarot) -> None:
 def test_more_pwm_climbs(serve, tarot, channels: int) -> None:
     _, client = serve(tarot)
     ap = client(channels)
-    state = ap.fly(ap_servos(tarot, range(4), 80.0), 600)
+    state = ap.fly(ap_servos(tarot, 80.0), 600)
     assert state["position"][2] < -0.05 and state["velocity"][2] < -0.1
     assert state["timestamp"] == pytest.approx(0.5)
 
 
 def test_x8_on_32_channels_loses_the_motor_of_the_cut_servo(serve, x8) -> None:
-    servo_map = ardupilot_servo_map(x8)
-    backend, client = serve(x8, servo_map)
+    backend, client = serve(x8)  # the vehicle's own map: ArduPilot's OctaQuad X order
     ap = client(32)
-    servos = ap_servos(x8, servo_map, 60.0)
+    servos = ap_servos(x8, 60.0)
     servos[4] = 1000.0  # SERVO5 fails
     ap.fly(servos, 60)
     thrust = backend.world.motors().thrust_n
@@ -132,7 +128,7 @@ def test_x8_on_32_channels_loses_the_motor_of_the_cut_servo(serve, x8) -> None:
 def test_restart_and_malformed_packets(serve, tarot) -> None:
     backend, client = serve(tarot)
     ap = client()
-    ap.fly(ap_servos(tarot, range(4), 80.0), 300)
+    ap.fly(ap_servos(tarot, 80.0), 300)
     ap.send(b"not a servo packet")
     ap.send(encode_servo_packet(ServoPacket(RATE_HZ, 300, (1500,) * 16))[:-2])
     ap.frame_count = 0  # ArduPilot restarted

@@ -12,19 +12,17 @@ import pytest
 
 from companion.faults import Fault
 from companion.model.params import GRAVITY_M_S2, VehicleParams
+from companion.model.servo_map import ServoMap
 from sitl.json_backend import (
-    ardupilot_servo_map,
     NO_RANGE_M,
     SERVO16_MAGIC,
     SERVO32_MAGIC,
     JsonBackend,
     PacketError,
     ServoPacket,
-    check_servo_map,
     decode_servo_packet,
     encode_fdm,
     encode_servo_packet,
-    motor_pwm,
 )
 from sitl.physics.state import TruthState
 from sitl.sensors.suite import default_sensor_config_path, load_sensor_config
@@ -96,18 +94,29 @@ def test_malformed_datagrams_are_rejected(raw: bytes) -> None:
         decode_servo_packet(raw)
 
 
-def test_motor_pwm_reads_each_motors_servo_channel() -> None:
-    pkt = ServoPacket(1200, 0, tuple(1000 + i for i in range(16)))
-    assert motor_pwm(pkt, (0, 5, 3, 6, 2, 7, 1, 4)) == (1000, 1005, 1003, 1006,
-                                                         1002, 1007, 1001, 1004)
-    with pytest.raises(PacketError, match="SERVO_32_ENABLE"):
-        motor_pwm(pkt, (0, 1, 2, 20))
+def test_servo_map_reads_each_motors_servo_channel() -> None:
+    pwm = tuple(1000 + i for i in range(16))
+    assert ServoMap((1, 6, 4, 7, 3, 8, 2, 5), 4, 1).from_servo(pwm) == (1000, 1005, 1003, 1006,
+                                                                       1002, 1007, 1001, 1004)
+    with pytest.raises(ValueError, match="SERVO21"):
+        ServoMap((1, 2, 3, 21), 1, 1).from_servo(pwm)
 
 
-@pytest.mark.parametrize("servo_map", [(0, 1, 2), (0, 1, 2, 2), (0, 1, 2, 32), (-1, 1, 2, 3)])
-def test_bad_servo_maps_are_refused(servo_map) -> None:
+def test_a_map_beyond_the_packets_channels_is_a_counted_bad_packet(backend_for, tarot) -> None:
+    backend = backend_for(tarot, ServoMap((1, 2, 3, 21), 1, 1))
+    assert backend.handle(packet([1500] * 4, 0), AP) is None
+    assert backend.stats.bad_packets == 1
+
+
+@pytest.mark.parametrize("channels", [(1, 2, 3, 3), (1, 2, 3, 33), (0, 2, 3, 4)])
+def test_bad_servo_maps_are_refused(channels) -> None:
     with pytest.raises(ValueError):
-        check_servo_map(servo_map, 4)
+        ServoMap(channels, 1, 1)
+
+
+def test_a_servo_map_for_another_motor_count_is_refused(backend_for, tarot) -> None:
+    with pytest.raises(ValueError, match="the vehicle has 4 motors"):
+        backend_for(tarot, ServoMap((1, 2, 3), 1, 1))
 
 
 # AP_MotorsMatrix (angle from the nose, clockwise, deg; True = CCW propeller) of SERVO 1, 2, ...
@@ -119,10 +128,10 @@ ARDUPILOT_FRAMES = {
 
 
 def test_servo_map_drives_the_motor_on_ardupilots_arm_with_its_spin(vehicle: VehicleParams) -> None:
-    servo_map = ardupilot_servo_map(vehicle)
+    channels = vehicle.servo_map.channels
     airframe = vehicle.airframe
-    for channel, (angle_deg, ccw) in enumerate(ARDUPILOT_FRAMES[vehicle.frame]):
-        motor = servo_map.index(channel)
+    for channel, (angle_deg, ccw) in enumerate(ARDUPILOT_FRAMES[vehicle.frame], start=1):
+        motor = channels.index(channel)
         angle = math.radians(angle_deg)
         assert np.sign(airframe.x_m[motor]) == np.sign(round(math.cos(angle), 9))
         assert np.sign(airframe.y_m[motor]) == np.sign(round(math.sin(angle), 9))
@@ -279,11 +288,8 @@ def test_the_wind_is_ours_and_reported(backend_for, tarot) -> None:
 
 
 def test_a_servo_channel_cut_stops_the_motor_it_is_mapped_to(backend_for, x8) -> None:
-    servo_map = ardupilot_servo_map(x8)
-    backend = backend_for(x8, servo_map)
-    servos = [0.0] * 8
-    for motor, channel in enumerate(servo_map):
-        servos[channel] = x8.hover_pwm_us()[motor]
+    backend = backend_for(x8)  # the vehicle's own map: ArduPilot's OctaQuad X order
+    servos = list(x8.servo_map.to_servo(x8.hover_pwm_us()))
     servos[4] = 1000  # SERVO5 off
     fly(backend, servos, 30)
     thrust = backend.world.motors().thrust_n

@@ -131,5 +131,5 @@ def test_malformed_toml_and_missing_file(write_toml, tmp_path) -> None:
 def test_ardupilot_servo_channels_are_validated(write_toml) -> None:
     text = _vehicle_text("modulo_x8").replace("servo_channels = [1, 6, 4, 7, 3, 8, 2, 5]",
                                               "servo_channels = [1, 6, 4, 7, 3, 8, 2, 2]")
-    with pytest.raises(ConfigError, match=r"key 'ardupilot.servo_channels': must be distinct"):
+    with pytest.raises(ConfigError, match=r"key 'ardupilot.servo_channels': servo channels .* must be distinct"):
         load_vehicle(write_toml(text))

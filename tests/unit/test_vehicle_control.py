@@ -27,7 +27,7 @@ from sitl.vehicle.attitude_control import (
     AttitudeGains,
     sqrt_controller,
 )
-from sitl.vehicle.mixer import Mixer, MotorConfig, OutputMap, ThrustLossCheck
+from sitl.vehicle.mixer import Mixer, MotorConfig, ThrustLossCheck
 from sitl.vehicle.position_control import PositionController, PositionGains, VehicleState
 
 RATE_HZ = 400.0
@@ -384,10 +384,10 @@ ARDUPILOT_OCTAQUAD_X = {
 
 
 def test_octaquad_mapping_preserves_arm_and_spin(x8: VehicleParams) -> None:
-    out_map = OutputMap.for_vehicle(x8)
+    out_map = x8.servo_map
     assert (out_map.frame_class, out_map.frame_type) == (4, 1)   # OCTAQUAD, X
     frame = x8.airframe
-    for i, channel in enumerate(out_map.servo_channel):
+    for i, channel in enumerate(out_map.channels):
         angle, yaw_factor, _ = ARDUPILOT_OCTAQUAD_X[channel]
         a = math.radians(angle)
         arm = np.array([frame.x_m[i], frame.y_m[i]]) / math.hypot(frame.x_m[i], frame.y_m[i])
@@ -396,7 +396,7 @@ def test_octaquad_mapping_preserves_arm_and_spin(x8: VehicleParams) -> None:
 
 
 def test_octaquad_mapping_reorders_our_mixer_into_ardupilots(x8: VehicleParams) -> None:
-    out_map = OutputMap.for_vehicle(x8)
+    out_map = x8.servo_map
     mixer = Mixer(x8, MotorConfig.load(x8.name))
     roll = out_map.to_servo(mixer.roll_factor)
     pitch = out_map.to_servo(mixer.pitch_factor)
@@ -407,14 +407,14 @@ def test_octaquad_mapping_reorders_our_mixer_into_ardupilots(x8: VehicleParams) 
         assert pitch[n - 1] == pytest.approx(0.5 * math.cos(a) / math.sqrt(0.5))
         assert yaw[n - 1] == 0.5 * yaw_factor
     # Thesis top motors 2, 4, 6, 8 → SERVO 6, 7, 8, 5; round trip is the identity.
-    assert [out_map.servo_channel[m - 1] for m in (2, 4, 6, 8)] == [6, 7, 8, 5]
+    assert [out_map.channels[m - 1] for m in (2, 4, 6, 8)] == [6, 7, 8, 5]
     values = tuple(float(k) for k in range(1, 9))
     assert out_map.from_servo(out_map.to_servo(values)) == values
 
 
 def test_quad_x_mapping_is_the_identity() -> None:
-    out_map = OutputMap.for_vehicle(load_named_vehicle("dji_s500"))
-    assert out_map.servo_channel == (1, 2, 3, 4) and (out_map.frame_class, out_map.frame_type) == (1, 1)
+    out_map = load_named_vehicle("dji_s500").servo_map
+    assert out_map.channels == (1, 2, 3, 4) and (out_map.frame_class, out_map.frame_type) == (1, 1)
 
 
 # --------------------------------------------------------------------------------------------
