@@ -51,6 +51,7 @@ class World:
         self._steps = 0
         sensor_seed, wind_seed, fault_seed = np.random.SeedSequence(seed).spawn(3)
         self.sensors = SensorSuite(sensors, vehicle.n_motors, vehicle.rotor.f_max_n, sensor_seed)
+        self._wind_seed = wind_seed
         self.wind = None if wind is None else WindModel(wind, np.random.default_rng(wind_seed), self.dt)
         self.faults = FaultSchedule(faults, np.random.default_rng(fault_seed))
         self._pending = [(sensor, deque()) for sensor in self.sensors.sensors]
@@ -67,6 +68,22 @@ class World:
 
     def motors(self) -> MotorTruth:
         return self.plant.motors()
+
+    def set_wind(self, config: WindConfig | None) -> None:
+        """Fly through the wind of ``config`` from the next step on (``None``: still air).
+
+        The new model's generator comes from the k-th child of the wind's seed sequence at the
+        k-th call (``SeedSequence.spawn``), so the same seed and the same changes at the same
+        steps give the same wind, and the sensors' and faults' streams are untouched. Gusts and
+        the force ramp keep using the run's clock; the turbulence restarts from its stationary
+        distribution.
+        """
+        if config is None:
+            self.wind = None
+            self.air_velocity_ned = self.wind_force_ned = _ZERO3
+            return
+        (seed,) = self._wind_seed.spawn(1)
+        self.wind = WindModel(config, np.random.default_rng(seed), self.dt)
 
     def step(self, pwm_us: Sequence[float]) -> list[Sample]:
         """Advance one plant step with motor PWM commands (µs, vehicle motor order)."""

@@ -15,6 +15,7 @@ from importlib.metadata import PackageNotFoundError, version
 from companion.config import ConfigError
 
 EXIT_OK, EXIT_CHECKS_FAILED, EXIT_USAGE = 0, 1, 2
+VEHICLES = ("tarot650", "dji_s500", "modulo_x8")
 
 
 def _version() -> str:
@@ -30,6 +31,39 @@ def _bench_plant(args: argparse.Namespace) -> int:
     return bench.run(args.vehicle, args.duration, args.repeats, args.rotorpy_python)
 
 
+def _sitl(args: argparse.Namespace) -> int:
+    from companion.model.params import load_named_vehicle
+    from sitl.sensors.suite import default_sensor_config_path, load_sensor_config
+    from sitl.server import Endpoint, SitlServer
+    from sitl.vehicle.vehicle import SimVehicle, default_parm_files
+    from sitl.world import World
+
+    try:
+        listen = Endpoint.parse(args.listen, ("tcp",))
+        outs = [Endpoint.parse(url, ("udp",)) for url in args.out]
+    except ValueError as exc:
+        print(f"ftc sitl: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    vehicle = load_named_vehicle(args.vehicle)
+    world = World(vehicle, load_sensor_config(default_sensor_config_path()), seed=args.seed)
+    sim = SimVehicle(world, parm_files=[*default_parm_files(), *args.parm])
+    try:
+        server = SitlServer(sim, listen, outs, args.speedup)
+    except OSError as exc:
+        print(f"ftc sitl: cannot listen on {args.listen}: {exc.strerror}", file=sys.stderr)
+        return EXIT_USAGE
+    with server:
+        host, port = server.address or ("", 0)
+        print(f"ftc sitl: {vehicle.name} (seed {args.seed}) on tcp:{host}:{port}"
+              + "".join(f", udp out {u}" for u in args.out)
+              + f", {args.speedup:g}x real time", flush=True)
+        try:
+            server.run(args.duration)
+        except KeyboardInterrupt:
+            pass
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="ftc",
@@ -39,13 +73,36 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
+    sitl = commands.add_parser(
+        "sitl", help="run the simulated ArduCopter on the network (like ArduPilot SITL)",
+        description="Run our ArduPilot-compatible simulated vehicle: MAVLink on a TCP listener "
+                    "(one client at a time, like ArduPilot SITL's port 5760) and on UDP outputs. "
+                    "MAVProxy, QGroundControl, MAVSDK and `ftc run` connect to it as to "
+                    "ArduPilot SITL.")
+    sitl.add_argument("--vehicle", default="tarot650", choices=VEHICLES,
+                      help="vehicle config (default tarot650)")
+    sitl.add_argument("--listen", default="tcp:127.0.0.1:5760",
+                      help="TCP listener, tcp:HOST:PORT (default tcp:127.0.0.1:5760, loopback only)")
+    sitl.add_argument("--out", action="append", default=[], metavar="udp:HOST:PORT",
+                      help="also send MAVLink to this UDP address and accept commands from it "
+                           "(repeatable), e.g. udp:127.0.0.1:14550")
+    sitl.add_argument("--speedup", type=float, default=1.0,
+                      help="simulated seconds per wall-clock second (default 1)")
+    sitl.add_argument("--seed", type=int, default=0, help="world seed (default 0)")
+    sitl.add_argument("--duration", type=float, default=None,
+                      help="stop after this many simulated seconds (default: run until Ctrl-C)")
+    sitl.add_argument("--parm", action="append", default=[], metavar="FILE",
+                      help="extra ArduPilot .parm file applied at boot after "
+                           "configs/ardupilot/ftc_sensors.parm (repeatable)")
+    sitl.set_defaults(handler=_sitl)
+
     bench = commands.add_parser("bench", help="measure the speed of a component")
     which = bench.add_subparsers(dest="bench", metavar="WHAT", required=True)
     plant = which.add_parser(
         "plant", help="simulator steps per second (plant + all sensors)",
         description="Simulator steps per second: a hover of the world (plant + all sensors) at "
                     "400 Hz, optionally beside RotorPy run in another venv. Ends with a JSON line.")
-    plant.add_argument("--vehicle", default="tarot650", choices=("tarot650", "dji_s500", "modulo_x8"),
+    plant.add_argument("--vehicle", default="tarot650", choices=VEHICLES,
                        help="vehicle config (default tarot650)")
     plant.add_argument("--duration", type=float, default=10.0, help="simulated seconds per run (default 10)")
     plant.add_argument("--repeats", type=int, default=3, help="runs; the best is reported (default 3)")

@@ -12,7 +12,8 @@ they were added (an offset then a gain gives ``(x + o)·g``). Motor indices are 
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
+from typing import TypeVar
 
 import numpy as np
 
@@ -24,6 +25,10 @@ from companion.faults.vocabulary import (
     motor_index,
     motor_target,
 )
+
+
+_K = TypeVar("_K")
+_V = TypeVar("_V")
 
 
 class _Effect:
@@ -102,6 +107,16 @@ _EFFECTS: dict[str, type[_Effect]] = {
 }
 
 
+def _remove_identical(registry: dict[_K, list[_V]], key: _K, fault: Fault,
+                      fault_of: Callable[[_V], Fault]) -> None:
+    """Drop the entry of ``registry[key]`` whose fault is the object ``fault``; drop the key
+    when its list becomes empty (an absent key is the no-fault fast path)."""
+    entries = registry[key]
+    del entries[next(i for i, e in enumerate(entries) if fault_of(e) is fault)]
+    if not entries:
+        del registry[key]
+
+
 class FaultSchedule:
     """The faults of one run, applied at time ``t`` (s of the run's clock).
 
@@ -145,6 +160,25 @@ class FaultSchedule:
         self._sensor = {k: v for k, v in self._sensor.items() if k[0] != target}
         self._motor = {i: v for i, v in self._motor.items() if motor_target(i) != target}
         self._software.pop(target, None)
+
+    def remove(self, fault: Fault) -> None:
+        """Remove exactly the scheduled object ``fault`` and its state (a stuck fault's held
+        value): matched by identity, so an equal fault added separately stays scheduled.
+
+        Raises ValueError when ``fault`` is not scheduled.
+        """
+        index = next((i for i, f in enumerate(self._faults) if f is fault), None)
+        if index is None:
+            raise ValueError(f"{fault!r} is not scheduled")
+        del self._faults[index]
+        kinds = TARGETS[fault.target].kinds
+        if kinds == MOTOR_KINDS:
+            _remove_identical(self._motor, motor_index(fault.target), fault, lambda f: f)
+        elif kinds == SOFTWARE_KINDS:
+            _remove_identical(self._software, fault.target, fault, lambda f: f)
+        else:
+            _remove_identical(self._sensor, (fault.target, fault.field), fault,
+                              lambda effect: effect.fault)
 
     def apply(self, target: str, field: str, t: float, vector: np.ndarray) -> np.ndarray | None:
         """The sample ``vector`` of ``field`` of sensor ``target`` as the active faults make it.

@@ -143,6 +143,28 @@ def read_param_table(root: ConfigTable) -> list[ParamInfo]:
     return infos
 
 
+def read_parm_file(path: str | Path) -> dict[str, float]:
+    """An ArduPilot ``.parm`` file (``NAME VALUE`` or ``NAME,VALUE`` per line, ``#`` comments),
+    as MAVProxy's ``param load`` and SITL's ``--defaults`` read it; errors name file and line."""
+    path = Path(path)
+    values: dict[str, float] = {}
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as exc:
+        raise ConfigError(str(path), "<file>", f"cannot read: {exc.strerror}") from None
+    for number, line in enumerate(lines, start=1):
+        text = line.split("#", 1)[0].replace(",", " ").split()
+        if not text:
+            continue
+        try:
+            name, value = text
+            values[name] = float(value)
+        except ValueError:
+            raise ConfigError(str(path), f"line {number}",
+                              f"{line.strip()!r} is not 'NAME VALUE'") from None
+    return values
+
+
 class ParamStore:
     """The vehicle's parameters: ordered, typed, with ArduPilot's set semantics and listeners.
 

@@ -16,18 +16,18 @@ import numpy as np
 import pytest
 
 from companion.config import ConfigError
-from companion.model.frames import euler_from_quat, quat_from_euler, rotate_body_to_ned
-from companion.model.params import GRAVITY_M_S2, VehicleParams, load_named_vehicle
+from companion.model.frames import euler_from_quat, quat_from_euler
+from companion.model.params import VehicleParams, load_named_vehicle
 from sitl.physics.plant import Plant
 from sitl.vehicle import gains_path
 from sitl.vehicle.attitude_control import (
     NO_LIMITS,
     ActuatorCommand,
-    AttitudeController,
     AttitudeGains,
     sqrt_controller,
 )
-from sitl.vehicle.mixer import Mixer, MotorConfig, ThrustLossCheck
+from sitl.vehicle.autopilot import Autopilot, vehicle_state
+from sitl.vehicle.mixer import Mixer, MotorConfig
 from sitl.vehicle.position_control import PositionController, PositionGains, VehicleState
 
 RATE_HZ = 400.0
@@ -37,33 +37,30 @@ HOME = (0.0, 0.0, -ALTITUDE)
 
 
 class Flight:
-    """Plant + mixer + attitude + position controller of one vehicle, wired as ArduCopter's
-    400 Hz loop (with its thrust-loss check), the truth fed back as the vehicle state."""
+    """Plant + the vehicle's 400 Hz loop (sitl.vehicle.autopilot), the truth fed back as the
+    vehicle state."""
 
     def __init__(self, vehicle: VehicleParams, *, attitude: AttitudeGains | None = None,
                  position: PositionGains | None = None, motors: MotorConfig | None = None) -> None:
-        name = vehicle.name
         self.vehicle = vehicle
         self.plant = Plant(vehicle, RATE_HZ, HOME, 0.0, vehicle.hover_pwm_us())
-        self.mixer = Mixer(vehicle, motors or MotorConfig.load(name))
-        self.thrust_loss = ThrustLossCheck(self.mixer.config)
-        self.att = AttitudeController(attitude or AttitudeGains.load(name))
-        self.pos = PositionController(position or PositionGains.load(name))
+        self.autopilot = Autopilot(vehicle, attitude=attitude, position=position, motors=motors)
+        self.mixer = self.autopilot.mixer
+        self.att = self.autopilot.att
+        self.pos = self.autopilot.pos
         self.effectiveness = [1.0] * vehicle.n_motors
         self.stuck = [False] * vehicle.n_motors
         self.position_control = True
-        self.limits = NO_LIMITS
         self.pwm_min = self.pwm_max = 0.0
         self.boost_at: float | None = None
-        state = self.state()
-        self.pos.reset(state)
-        self.att.reset(state.quaternion, self.pos.hover_throttle)
+        self.autopilot.reset(self.plant.truth())
+
+    @property
+    def limits(self):
+        return self.autopilot.limits
 
     def state(self) -> VehicleState:
-        truth = self.plant.truth()
-        a = rotate_body_to_ned(truth.quaternion, truth.specific_force_body)
-        return VehicleState(truth.position_ned, truth.velocity_ned, truth.quaternion,
-                            (a[0], a[1], a[2] + GRAVITY_M_S2))
+        return vehicle_state(self.plant.truth())
 
     def run(self, seconds: float) -> np.ndarray:
         """Fly ``seconds``; rows of (t, x, y, z, vx, vy, vz, roll, pitch, yaw) after each step."""
@@ -71,20 +68,11 @@ class Flight:
         pwm_min, pwm_max = math.inf, -math.inf
         for _ in range(round(seconds * RATE_HZ)):
             truth = self.plant.truth()
-            if self.position_control:
-                sp = self.pos.update(DT, self.state(), self.limits)
-                self.att.set_euler_target(sp.roll, sp.pitch, sp.yaw)
-                self.att.set_throttle(sp.throttle, self.pos.hover_throttle)
-            command = self.att.update(DT, truth.quaternion, truth.rates_body, self.limits)
-            out = self.mixer.output(DT, command)
-            self.limits = out.limits
-            target = euler_from_quat(self.att.attitude_target)
-            if self.thrust_loss.update(DT, self.mixer, out.limits, self.att.throttle_in,
-                                       target[0], target[1], -truth.velocity_ned[2],
-                                       self.att.thrust_error_angle):
+            pwm = self.autopilot.step(DT, truth, self.position_control)
+            if self.autopilot.boost_engaged:
                 self.boost_at = truth.t
-            pwm_min, pwm_max = min(pwm_min, *out.pwm_us), max(pwm_max, *out.pwm_us)
-            self.plant.step(out.pwm_us, self.effectiveness, self.stuck)
+            pwm_min, pwm_max = min(pwm_min, *pwm), max(pwm_max, *pwm)
+            self.plant.step(pwm, self.effectiveness, self.stuck)
             s = self.plant.state
             rows.append((self.plant.t, *s[0:6], *euler_from_quat(s[6:10])))
         self.pwm_min, self.pwm_max = pwm_min, pwm_max

@@ -1,0 +1,400 @@
+"""The simulated ArduCopter behind MAVLink: identity, commands, parameters, streams, signing.
+
+:class:`SimVehicle` is what ``ftc sitl`` and the lockstep link put on the wire. It owns the
+MAVLink protocol of an ArduCopter 4.5–4.7 as a companion computer or a ground station sees it
+and delegates the rest: flight logic to :class:`~sitl.vehicle.flight.Copter`, the parameter
+table to :class:`~sitl.vehicle.params.ParamStore`, stream rates to one
+:class:`~sitl.vehicle.streams.StreamScheduler` per channel (kept across reconnects, as
+ArduPilot keeps a serial port's rates), message contents to
+:class:`~sitl.vehicle.telemetry.Telemetry`, SIM_* fault parameters to
+:class:`~sitl.vehicle.sim_faults.SimFaults`.
+
+Checked against ArduPilot (ArduCopter/GCS_Mavlink.cpp, libraries/GCS_MAVLink/GCS_Common.cpp):
+
+* HEARTBEAT at 1 Hz: MAV_TYPE_QUADROTOR or MAV_TYPE_OCTOROTOR, MAV_AUTOPILOT_ARDUPILOTMEGA,
+  base_mode = CUSTOM_MODE_ENABLED | STABILIZE_ENABLED | MANUAL_INPUT_ENABLED, plus
+  GUIDED_ENABLED in the guided-type modes and SAFETY_ARMED when armed
+  (``GCS_MAVLINK_Copter::base_mode``); system_status STANDBY disarmed, ACTIVE armed, CRITICAL in
+  a failsafe;
+* COMMAND_LONG / COMMAND_INT answered with COMMAND_ACK: ACCEPTED, FAILED when refused (arming
+  checks, take-off outside GUIDED), UNSUPPORTED for commands we do not implement;
+  DO_SET_MODE needs MAV_MODE_FLAG_CUSTOM_MODE_ENABLED in param1; SET_MODE is acknowledged with
+  ``command = 11`` (the message id), as ``handle_set_mode`` does;
+* REQUEST_MESSAGE sends the message once (FAILED for one we cannot build),
+  REQUEST_AUTOPILOT_CAPABILITIES sends AUTOPILOT_VERSION;
+* SET_ATTITUDE_TARGET: ignored unless the quaternion is unit length within 1e-3 (or ignored
+  with all three body rates given), with the body rates all given or all ignored, and without
+  the throttle-ignore bit; no ACK exists for it;
+* SET_POSITION_TARGET_LOCAL_NED (frames LOCAL_NED, LOCAL_OFFSET_NED, BODY_NED,
+  BODY_OFFSET_NED) and SET_POSITION_TARGET_GLOBAL_INT (MSL or home-relative altitude);
+  position and/or velocity, yaw optional; acceleration-only targets are ignored (our position
+  controller has no acceleration input yet);
+* TIMESYNC requests (tc1 = 0) answered with our time in ns; SETUP_SIGNING sets the key of
+  every channel (``GCS_MAVLINK::handle_setup_signing``).
+
+Messages addressed to another system (target_system not 0 and not ours) are ignored.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+
+import pymap3d
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from companion.model.frames import euler_from_quat, quat_from_euler, rotate_body_to_ned
+from companion.model.params import config_dir
+from sitl.vehicle.autopilot import Autopilot
+from sitl.vehicle.channel import MavChannel
+from sitl.vehicle.flight import FORCE_MAGIC, GUIDED_FLAG_MODES, MODES, AttitudeTarget, Copter
+from sitl.vehicle.params import ParamStore, read_parm_file
+from sitl.vehicle.sim_faults import SimFaults
+from sitl.vehicle.streams import StreamScheduler
+from sitl.vehicle.telemetry import Snapshot, Telemetry
+from sitl.world import World
+
+#: ArduCopter 4.7.0-dev, encoded as ArduPilot does (major<<24 | minor<<16 | patch<<8 | type).
+FLIGHT_SW_VERSION = (4 << 24) | (7 << 16) | (0 << 8) | mavlink.FIRMWARE_VERSION_TYPE_DEV
+_CAPABILITIES = (
+    mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT)
+_BASE_MODE = (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+              | mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED)
+#: SET_ATTITUDE_TARGET type_mask bits (ATTITUDE_TARGET_TYPEMASK)
+_RATES_IGNORED = 0b111
+_THROTTLE_IGNORE = 1 << 6
+_ATTITUDE_IGNORE = 1 << 7
+#: SET_POSITION_TARGET type_mask bits (POSITION_TARGET_TYPEMASK)
+_POS_IGNORE, _VEL_IGNORE, _ACC_IGNORE = 0b111, 0b111 << 3, 0b111 << 6
+_YAW_IGNORE = 1 << 10
+_SERVO_CHANNELS = 16
+
+
+def default_parm_files() -> tuple[Path, ...]:
+    """``configs/ardupilot/ftc_sensors.parm``: the sensor set the companion needs."""
+    return (config_dir() / "ardupilot" / "ftc_sensors.parm",)
+
+
+class SimVehicle:
+    """One simulated ArduCopter flying ``world`` (see the module docstring).
+
+    Feed each link's bytes to :meth:`receive`, call :meth:`step` once per world step, send
+    :meth:`outgoing` of each channel back on its link.
+    """
+
+    def __init__(self, world: World, *, parm_files: Iterable[Path] | None = None,
+                 system_id: int = 1) -> None:
+        vehicle = world.vehicle
+        self.world = world
+        self.system_id = system_id
+        overrides: dict[str, float] = {"SYSID_THISMAV": system_id,
+                                       "FRAME_CLASS": vehicle.servo_map.frame_class,
+                                       "FRAME_TYPE": vehicle.servo_map.frame_type}
+        for path in default_parm_files() if parm_files is None else parm_files:
+            overrides.update(read_parm_file(path))
+        self.params = ParamStore.load(overrides=overrides)
+        self.autopilot = Autopilot(vehicle)
+        self.copter = Copter(self.autopilot, self.params)
+        origin = world.sensors.config.origin
+        self.home = origin
+        self.sim_faults = SimFaults(self.params, world, vehicle.servo_map,
+                                    origin.lat_deg, origin.lon_deg, origin.alt_m)
+        self.telemetry = Telemetry(vehicle, system_id=system_id)
+        self._channels: dict[int, MavChannel] = {}
+        self._streams: dict[int, StreamScheduler] = {}
+        self._latest: dict[tuple[str, int], object] = {}
+        self._pwm_servo: tuple[float, ...] = (0.0,) * _SERVO_CHANNELS
+        self._signing_key: tuple[bytes, int] | None = None   # (secret key, initial timestamp)
+        self.copter.observe(world.t, world.truth(), ())
+
+    # --- links -------------------------------------------------------------------------------
+    def channel(self, index: int) -> MavChannel:
+        """Channel ``index`` (0 = SERIAL0 / MAV1), created on first use; its stream rates
+        persist for the vehicle's life, across reconnects of its link."""
+        if index not in self._channels:
+            channel = MavChannel(index, self.system_id)
+            self._channels[index] = channel
+            self._streams[index] = StreamScheduler(self.params, channel=min(index, 2) + 1)
+            if self._signing_key is not None:
+                channel.set_signing_key(*self._signing_key)
+        return self._channels[index]
+
+    def receive(self, index: int, data: bytes) -> None:
+        """Bytes that arrived on channel ``index``."""
+        channel = self.channel(index)
+        for msg in channel.receive(data):
+            self._handle(channel, msg)
+
+    def outgoing(self, index: int) -> bytes:
+        """Bytes to send on channel ``index`` since the last call."""
+        return self.channel(index).outgoing()
+
+    # --- simulation --------------------------------------------------------------------------
+    def step(self) -> None:
+        """One world step: flight mode and 400 Hz loop, plant, sensors, then due telemetry."""
+        world = self.world
+        pwm = self.copter.step(world.dt)
+        self._pwm_servo = world.vehicle.servo_map.to_servo(pwm, _SERVO_CHANNELS)
+        samples = world.step(self.sim_faults.engine_pwm(pwm))
+        for sample in samples:
+            self._latest[(type(sample).__name__, sample.instance)] = sample
+        self.telemetry.observe(samples)
+        self.copter.observe(world.t, world.truth(), samples)
+        self._send_statustexts()
+        snapshot: Snapshot | None = None
+        for index, channel in self._channels.items():
+            for msg_id in self._streams[index].due(world.t):
+                if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+                    channel.send(self.heartbeat())
+                    continue
+                snapshot = snapshot or self.snapshot()
+                for msg in self.telemetry.messages(msg_id, snapshot):
+                    channel.send(msg)
+
+    def snapshot(self) -> Snapshot:
+        """What the telemetry encoders see now."""
+        world = self.world
+        return Snapshot(
+            time_boot_s=world.t, truth=world.truth(), motors=world.motors(),
+            samples=dict(self._latest), pwm_servo=self._pwm_servo, armed=self.copter.armed,
+            custom_mode=self.copter.mode, home=self.home,
+            battery_voltage_v=self._battery_voltage(), battery_current_a=self._battery_current(),
+            ekf_ok=self.copter.has_position)
+
+    def _battery_voltage(self) -> float:
+        escs = [s for (kind, _), s in self._latest.items() if kind == "EscSample"]
+        return escs[0].voltage_v if escs else 0.0
+
+    def _battery_current(self) -> float:
+        return sum(s.current_a for (kind, _), s in self._latest.items() if kind == "EscSample")
+
+    # --- messages we build -------------------------------------------------------------------
+    def heartbeat(self) -> mavlink.MAVLink_heartbeat_message:
+        copter = self.copter
+        base = _BASE_MODE
+        if copter.mode in GUIDED_FLAG_MODES:
+            base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+        if copter.armed:
+            base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        status = mavlink.MAV_STATE_ACTIVE if copter.armed else mavlink.MAV_STATE_STANDBY
+        if copter.gcs_failsafe:
+            status = mavlink.MAV_STATE_CRITICAL
+        mav_type = (mavlink.MAV_TYPE_OCTOROTOR if self.world.vehicle.n_motors == 8
+                    else mavlink.MAV_TYPE_QUADROTOR)
+        return mavlink.MAVLink_heartbeat_message(
+            mav_type, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, base, copter.mode, status, 3)
+
+    def autopilot_version(self) -> mavlink.MAVLink_autopilot_version_message:
+        return mavlink.MAVLink_autopilot_version_message(
+            capabilities=_CAPABILITIES, flight_sw_version=FLIGHT_SW_VERSION,
+            middleware_sw_version=0, os_sw_version=0, board_version=0,
+            flight_custom_version=b"ftc-sitl", middleware_custom_version=bytes(8),
+            os_custom_version=bytes(8), vendor_id=0, product_id=0, uid=self.system_id,
+            uid2=bytes(18))
+
+    def _broadcast(self, msg: mavlink.MAVLink_message) -> None:
+        for channel in self._channels.values():
+            channel.send(msg)
+
+    def _send_statustexts(self) -> None:
+        for severity, text in self.copter.messages:
+            self._broadcast(mavlink.MAVLink_statustext_message(severity, text.encode()[:50]))
+        self.copter.messages.clear()
+
+    # --- dispatch ----------------------------------------------------------------------------
+    def _for_us(self, msg: mavlink.MAVLink_message) -> bool:
+        target = getattr(msg, "target_system", 0)
+        return target in (0, self.system_id)
+
+    def _handle(self, channel: MavChannel, msg: mavlink.MAVLink_message) -> None:
+        kind = msg.get_type()
+        if kind == "HEARTBEAT":
+            self.copter.gcs_heartbeat(msg.get_srcSystem())
+            return
+        if not self._for_us(msg):
+            return
+        for handler in (self.params.handle, self._streams[channel.index].handle):
+            replies = handler(msg)
+            if replies is not None:
+                for reply in replies:
+                    channel.send(reply)
+                return
+        handle = self._HANDLERS.get(kind)
+        if handle is not None:
+            handle(self, channel, msg)
+
+    def _ack(self, channel: MavChannel, msg: mavlink.MAVLink_message, command: int,
+             result: int) -> None:
+        channel.send(mavlink.MAVLink_command_ack_message(
+            command=command, result=result, target_system=msg.get_srcSystem(),
+            target_component=msg.get_srcComponent()))
+
+    def _on_command(self, channel: MavChannel, msg: mavlink.MAVLink_message) -> None:
+        params = (msg.param1, msg.param2, msg.param3, msg.param4)
+        if msg.get_type() == "COMMAND_INT":
+            z = msg.z
+        else:
+            z = msg.param7
+        if not all(math.isfinite(p) for p in params):
+            self._ack(channel, msg, msg.command, mavlink.MAV_RESULT_FAILED)
+            return
+        result = self._command(channel, msg.command, params, z)
+        self._ack(channel, msg, msg.command, result)
+
+    def _command(self, channel: MavChannel, command: int, p: Sequence[float], z: float) -> int:
+        copter = self.copter
+        ok = {True: mavlink.MAV_RESULT_ACCEPTED, False: mavlink.MAV_RESULT_FAILED}
+        if command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            force = int(p[1]) == FORCE_MAGIC
+            if p[0] == 1.0:
+                return ok[copter.arm(force)]
+            if p[0] == 0.0:
+                return ok[copter.disarm(force)]
+            return mavlink.MAV_RESULT_DENIED
+        if command == mavlink.MAV_CMD_DO_SET_MODE:
+            if not int(p[0]) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                return mavlink.MAV_RESULT_UNSUPPORTED
+            return ok[copter.set_mode(int(p[1]))]
+        if command == mavlink.MAV_CMD_NAV_TAKEOFF:
+            return ok[copter.takeoff(z)]
+        if command == mavlink.MAV_CMD_NAV_LAND:
+            return ok[copter.land()]
+        if command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            return ok[copter.set_mode(MODES["RTL"])]
+        if command == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            channel.send(self.autopilot_version())
+            return mavlink.MAV_RESULT_ACCEPTED
+        if command == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            return self._request_message(channel, int(p[0]))
+        return mavlink.MAV_RESULT_UNSUPPORTED
+
+    def _request_message(self, channel: MavChannel, msg_id: int) -> int:
+        if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            channel.send(self.autopilot_version())
+        elif msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+            channel.send(self.heartbeat())
+        else:
+            messages = self.telemetry.messages(msg_id, self.snapshot())
+            if not messages:
+                return mavlink.MAV_RESULT_FAILED
+            for msg in messages:
+                channel.send(msg)
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _on_set_mode(self, channel: MavChannel, msg: mavlink.MAVLink_message) -> None:
+        ok = (msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+              and self.copter.set_mode(msg.custom_mode))
+        self._ack(channel, msg, mavlink.MAVLINK_MSG_ID_SET_MODE,
+                  mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_FAILED)
+
+    def _on_attitude_target(self, _channel: MavChannel, msg: mavlink.MAVLink_message) -> None:
+        target = attitude_target(msg, self.world.t, self.copter)
+        if target is not None:
+            self.copter.set_attitude_target(target)
+
+    def _on_position_target(self, _channel: MavChannel, msg: mavlink.MAVLink_message) -> None:
+        parsed = self._position_target(msg)
+        if parsed is not None:
+            self.copter.set_position_target(*parsed)
+
+    def _position_target(self, msg: mavlink.MAVLink_message):
+        mask = msg.type_mask
+        values = [msg.vx, msg.vy, msg.vz, msg.yaw]
+        truth = self.world.truth()
+        yaw_now = euler_from_quat(truth.quaternion)[2]
+        position = velocity = None
+        if not mask & _POS_IGNORE:
+            if msg.get_type() == "SET_POSITION_TARGET_GLOBAL_INT":
+                position = self._global_to_ned(msg)
+            else:
+                values += [msg.x, msg.y, msg.z]
+                position = (msg.x, msg.y, msg.z)
+        if not mask & _VEL_IGNORE:
+            velocity = (msg.vx, msg.vy, msg.vz)
+        if not all(math.isfinite(v) for v in values) or (position is not None
+                                                          and not all(map(math.isfinite, position))):
+            return None
+        frame = msg.coordinate_frame
+        if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
+            body = frame in (mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_OFFSET_NED)
+            offset = frame in (mavlink.MAV_FRAME_LOCAL_OFFSET_NED, mavlink.MAV_FRAME_BODY_NED,
+                               mavlink.MAV_FRAME_BODY_OFFSET_NED)
+            heading = quat_from_euler(0.0, 0.0, yaw_now)
+            if position is not None:
+                if body:
+                    position = rotate_body_to_ned(heading, position)
+                if offset:
+                    position = tuple(p + c for p, c in zip(position, truth.position_ned))
+            if velocity is not None and body:
+                velocity = rotate_body_to_ned(heading, velocity)
+        yaw = None if mask & _YAW_IGNORE else msg.yaw
+        if position is None and velocity is None:
+            return None
+        return position, velocity, yaw
+
+    def _global_to_ned(self, msg: mavlink.MAVLink_message) -> tuple[float, float, float]:
+        home = self.home
+        alt = msg.alt
+        if msg.coordinate_frame in (mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT):
+            alt_msl = alt
+        else:  # relative to home (GLOBAL_RELATIVE_ALT[_INT], terrain frames read the same)
+            alt_msl = home.alt_m + alt
+        n, e, d = pymap3d.geodetic2ned(msg.lat_int / 1e7, msg.lon_int / 1e7, alt_msl,
+                                       home.lat_deg, home.lon_deg, home.alt_m)
+        return float(n), float(e), float(d)
+
+    def _on_timesync(self, channel: MavChannel, msg: mavlink.MAVLink_message) -> None:
+        if msg.tc1 == 0:
+            channel.send(mavlink.MAVLink_timesync_message(
+                tc1=round(self.world.t * 1e9), ts1=msg.ts1))
+
+    def _on_setup_signing(self, _channel: MavChannel, msg: mavlink.MAVLink_message) -> None:
+        key = bytes(msg.secret_key)
+        self._signing_key = (key, msg.initial_timestamp) if any(key) else None
+        for channel in self._channels.values():
+            channel.set_signing_key(key, msg.initial_timestamp)
+
+    _HANDLERS = {
+        "COMMAND_LONG": _on_command,
+        "COMMAND_INT": _on_command,
+        "SET_MODE": _on_set_mode,
+        "SET_ATTITUDE_TARGET": _on_attitude_target,
+        "SET_POSITION_TARGET_LOCAL_NED": _on_position_target,
+        "SET_POSITION_TARGET_GLOBAL_INT": _on_position_target,
+        "TIMESYNC": _on_timesync,
+        "SETUP_SIGNING": _on_setup_signing,
+    }
+
+
+def attitude_target(msg: mavlink.MAVLink_message, t: float, copter: Copter) -> AttitudeTarget | None:
+    """SET_ATTITUDE_TARGET → our target, or ``None`` when ArduCopter ignores the message."""
+    mask = msg.type_mask
+    if mask & _THROTTLE_IGNORE:
+        return None
+    rates_ignored = mask & _RATES_IGNORED
+    if rates_ignored not in (0, _RATES_IGNORED):
+        return None   # body rates are all-or-none
+    values = [*msg.q, msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate, msg.thrust]
+    if not all(math.isfinite(v) for v in values):
+        return None
+    rates = None if rates_ignored else (msg.body_roll_rate, msg.body_pitch_rate,
+                                        msg.body_yaw_rate)
+    quaternion = None
+    if not mask & _ATTITUDE_IGNORE:
+        norm = math.sqrt(sum(q * q for q in msg.q))
+        if abs(norm - 1.0) > 1e-3:
+            return None
+        quaternion = tuple(q / norm for q in msg.q)
+    elif rates is None:
+        return None   # neither attitude nor rates
+    if copter.thrust_is_thrust:
+        return AttitudeTarget(t, quaternion, rates, None, min(1.0, max(0.0, msg.thrust)))
+    if quaternion is None:
+        return None   # rate-only targets need thrust (GUID_OPTIONS bit 3)
+    return AttitudeTarget(t, quaternion, rates, copter.climb_rate_of(msg.thrust), None)
