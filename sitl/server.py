@@ -62,6 +62,7 @@ class SitlServer:
         self._listener: socket.socket | None = None
         self._client: socket.socket | None = None
         self._udp: list[tuple[socket.socket, tuple[str, int], int]] = []
+        self._stopping = False
         if listen is not None:
             self._listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
             self._listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -80,6 +81,10 @@ class SitlServer:
         """The TCP listener's (host, port), e.g. after binding port 0."""
         return None if self._listener is None else self._listener.getsockname()
 
+    def stop(self) -> None:
+        """Make :meth:`run` return after its current poll (thread-safe)."""
+        self._stopping = True
+
     def close(self) -> None:
         for sock in (self._client, self._listener, *(u[0] for u in self._udp)):
             if sock is not None:
@@ -92,10 +97,11 @@ class SitlServer:
         self.close()
 
     def run(self, duration_s: float | None = None) -> None:
-        """Step the vehicle in paced simulated time until ``duration_s`` (forever if None)."""
+        """Step the vehicle in paced simulated time until ``duration_s`` (forever if None) or
+        :meth:`stop`."""
         world = self.vehicle.world
         start_wall, start_sim = time.monotonic(), world.t
-        while duration_s is None or world.t - start_sim < duration_s:
+        while (duration_s is None or world.t - start_sim < duration_s) and not self._stopping:
             target = start_sim + (time.monotonic() - start_wall) * self.speedup
             steps = 0
             while world.t < target and steps < 400 and (duration_s is None

@@ -384,3 +384,58 @@ def test_garbage_bytes_are_counted_and_the_vehicle_keeps_answering(sim) -> None:
     acks = [set_mode(client, MODES["ALT_HOLD"]) for _ in range(10)]
     assert any(a is not None and a.result == ACCEPTED for a in acks)
 
+
+
+def test_guided_nogps_flies_attitude_targets_without_gps() -> None:
+    vehicle, client = make(faults=[Fault("gps1", "dropout")])
+    client.run(0.5)
+    assert set_mode(client, MODES["GUIDED_NOGPS"]).result == ACCEPTED
+    assert arm(client, force=True).result == ACCEPTED        # no GPS: the fix check needs force
+    hover_by_attitude(client, 3.0, thrust=0.8)               # climb-rate thrust: 1.5 m/s up
+    assert altitude(vehicle) > 2.0
+    client.send(mavlink.MAVLink_set_position_target_local_ned_message(
+        0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 0b110111111000, 5.0, 0.0, -3.0, 0, 0, 0, 0, 0, 0, 0, 0))
+    client.run(1.0)
+    assert abs(vehicle.world.truth().position_ned[0]) < 0.5   # position targets need GUIDED
+
+
+def test_position_target_global_int_relative_altitude(sim) -> None:
+    vehicle, client = sim
+    takeoff(client, 5.0, 7.0)
+    home = vehicle.home
+    lat = home.lat_deg + 3.0 / 111_200.0                     # ≈ 3 m north
+    client.send(mavlink.MAVLink_set_position_target_global_int_message(
+        0, 1, 1, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 0b110111111000,
+        round(lat * 1e7), round(home.lon_deg * 1e7), 6.0, 0, 0, 0, 0, 0, 0, 0, 0))
+    client.run(8.0)
+    n, e, d = vehicle.world.truth().position_ned
+    assert n == pytest.approx(3.0, abs=0.2) and abs(e) < 0.2 and d == pytest.approx(-6.0, abs=0.2)
+
+
+def test_sim_gps_glitch_through_param_set_moves_gps1_only(sim) -> None:
+    vehicle, client = sim
+    for name in ("GPS_RAW_INT", "GPS2_RAW"):
+        client.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, getattr(mavlink, f"MAVLINK_MSG_ID_{name}"), 200_000)
+    before = client.run(2.0)
+    client.send(mavlink.MAVLink_param_set_message(1, 1, b"SIM_GPS1_GLTCH_X", 4.5e-5, mavlink.MAV_PARAM_TYPE_REAL32))
+    client.run(1.0)
+    after = client.run(2.0)
+
+    def mean_lat(msgs, kind):
+        lats = [m.lat for m in msgs if m.get_type() == kind]
+        return sum(lats) / len(lats) / 1e7
+
+    jump_m = (mean_lat(after, "GPS_RAW_INT") - mean_lat(before, "GPS_RAW_INT")) * 111_200
+    other_m = (mean_lat(after, "GPS2_RAW") - mean_lat(before, "GPS2_RAW")) * 111_200
+    assert jump_m == pytest.approx(5.0, abs=0.5) and abs(other_m) < 0.5
+
+
+def test_sim_engine_fail_on_the_x8_kills_the_motor_on_that_servo() -> None:
+    vehicle, client = make("modulo_x8")
+    takeoff(client, 3.0, 6.0)
+    client.send(mavlink.MAVLink_param_set_message(1, 1, b"SIM_ENGINE_MUL", 0, mavlink.MAV_PARAM_TYPE_REAL32))
+    client.send(mavlink.MAVLink_param_set_message(1, 1, b"SIM_ENGINE_FAIL", 16, mavlink.MAV_PARAM_TYPE_INT32))
+    client.run(3.0)
+    thrust = vehicle.world.motors().thrust_n
+    assert thrust[7] < 1e-6 and min(thrust[:7]) > 0.5        # SERVO5 drives our motor 8 (lag → 0)
+    assert altitude(vehicle) == pytest.approx(3.0, abs=1.0)  # the mixer compensates
