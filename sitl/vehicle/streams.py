@@ -105,17 +105,6 @@ UNGROUPED_MESSAGES: dict[int, int] = {
     _M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 0,
 }
 
-#: The messages our vehicle builds (issue #6); :meth:`StreamScheduler.due` yields only these.
-VEHICLE_MESSAGES: frozenset[int] = frozenset({
-    _M.MAVLINK_MSG_ID_HEARTBEAT, _M.MAVLINK_MSG_ID_RAW_IMU, _M.MAVLINK_MSG_ID_SCALED_IMU2,
-    _M.MAVLINK_MSG_ID_SCALED_IMU3, _M.MAVLINK_MSG_ID_GPS_RAW_INT, _M.MAVLINK_MSG_ID_GPS2_RAW,
-    _M.MAVLINK_MSG_ID_DISTANCE_SENSOR, _M.MAVLINK_MSG_ID_SCALED_PRESSURE,
-    _M.MAVLINK_MSG_ID_ATTITUDE, _M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
-    _M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, _M.MAVLINK_MSG_ID_HOME_POSITION,
-    _M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, _M.MAVLINK_MSG_ID_ESC_TELEMETRY_1_TO_4,
-    _M.MAVLINK_MSG_ID_VIBRATION, _M.MAVLINK_MSG_ID_EKF_STATUS_REPORT,
-})
-
 _GROUP_OF: dict[int, StreamGroup] = {
     msg_id: group for group in STREAM_GROUPS for msg_id in group.message_ids}
 KNOWN_MESSAGES: frozenset[int] = frozenset(_GROUP_OF) | frozenset(UNGROUPED_MESSAGES)
@@ -139,13 +128,13 @@ def interval_request_ms(interval_us: int) -> int:
 class StreamScheduler:
     """Per-message intervals of MAVLink channel ``channel`` (1 = MAV1_*) and what is due when.
 
-    ``emitted`` are the ids the vehicle can build (default :data:`VEHICLE_MESSAGES`); any id in
+    ``emitted`` are the ids the vehicle can build (its telemetry's, plus HEARTBEAT); any id in
     :data:`KNOWN_MESSAGES` can be scheduled, as ArduPilot accepts a rate for a message it has no
     data for, but only emitted ones come out of :meth:`due`.
     """
 
     def __init__(self, params: ParamStore, channel: int = 1,
-                 emitted: Collection[int] = VEHICLE_MESSAGES) -> None:
+                 emitted: Collection[int] = ()) -> None:
         unknown = set(emitted) - KNOWN_MESSAGES
         if unknown:
             raise ValueError(f"cannot schedule message ids {sorted(unknown)}")

@@ -111,6 +111,7 @@ class SimVehicle:
         self._latest: dict[tuple[str, int], object] = {}
         self._pwm_servo: tuple[float, ...] = (0.0,) * _SERVO_CHANNELS
         self._signing_key: tuple[bytes, int] | None = None   # (secret key, initial timestamp)
+        self._consumed_mah = 0.0
         self.copter.observe(world.t, world.truth(), ())
 
     # --- links -------------------------------------------------------------------------------
@@ -120,7 +121,9 @@ class SimVehicle:
         if index not in self._channels:
             channel = MavChannel(index, self.system_id)
             self._channels[index] = channel
-            self._streams[index] = StreamScheduler(self.params, channel=min(index, 2) + 1)
+            self._streams[index] = StreamScheduler(
+                self.params, channel=min(index, 2) + 1,
+                emitted=self.telemetry.message_ids | {mavlink.MAVLINK_MSG_ID_HEARTBEAT})
             if self._signing_key is not None:
                 channel.set_signing_key(*self._signing_key)
         return self._channels[index]
@@ -146,6 +149,7 @@ class SimVehicle:
             self._latest[(type(sample).__name__, sample.instance)] = sample
         self.telemetry.observe(samples)
         self.copter.observe(world.t, world.truth(), samples)
+        self._consumed_mah += self._battery_current() * world.dt / 3.6
         self._send_statustexts()
         snapshot: Snapshot | None = None
         for index, channel in self._channels.items():
@@ -165,11 +169,18 @@ class SimVehicle:
             samples=dict(self._latest), pwm_servo=self._pwm_servo, armed=self.copter.armed,
             custom_mode=self.copter.mode, home=self.home,
             battery_voltage_v=self._battery_voltage(), battery_current_a=self._battery_current(),
-            ekf_ok=self.copter.has_position)
+            ekf_ok=self.copter.has_position, battery_remaining_pct=self._battery_remaining_pct())
 
     def _battery_voltage(self) -> float:
         escs = [s for (kind, _), s in self._latest.items() if kind == "EscSample"]
         return escs[0].voltage_v if escs else 0.0
+
+    def _battery_remaining_pct(self) -> int:
+        """100 % less what the motors drew from BATT_CAPACITY (−1 = unknown, capacity 0)."""
+        capacity = self.params.get("BATT_CAPACITY")
+        if capacity <= 0:
+            return -1
+        return max(0, min(100, round(100.0 * (1.0 - self._consumed_mah / capacity))))
 
     def _battery_current(self) -> float:
         return sum(s.current_a for (kind, _), s in self._latest.items() if kind == "EscSample")

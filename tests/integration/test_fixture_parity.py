@@ -1,8 +1,9 @@
 """For each message type the vehicle emits, the fields, units and value ranges match what real
 ArduPilot SITL sent.
 
-Our tarot650 hovers 3 m up for 20 s of simulated time at its hover PWM; :mod:`sitl.vehicle.telemetry`
-encodes its messages at the fixtures' stream rates, and they go through MAVLink 2 bytes. The
+Our simulated vehicle (tarot650, in lockstep over MAVLink bytes) takes off to 3 m in GUIDED and
+hovers; the fixture's stream rates are requested with SET_MESSAGE_INTERVAL, as the fixture's
+recording script did, and 20 s of the hover are recorded. The
 reference is the hover of ``ardupilot_quad_dual_sensors_upath.tlog`` (ArduCopter 4.7 SITL): the
 first run (≥ 5 s) of GLOBAL_POSITION_INT samples with relative_alt within 0.3 m of 3 m and horizontal
 speed below 0.3 m/s. For each message type both emit, the field names must be the same and each
@@ -25,10 +26,12 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.model.params import load_named_vehicle
+from sitl.lockstep import LockstepLink
 from sitl.sensors.suite import default_sensor_config_path, load_sensor_config
-from sitl.vehicle.telemetry import Snapshot, Telemetry
+from sitl.vehicle.flight import MODES
+from sitl.vehicle.vehicle import SimVehicle
 from sitl.world import World
-from tests.mavlink_wire import over_the_wire
+from tests.mavlink_wire import LockstepClient
 
 FIXTURES = Path(__file__).parents[2].parent / "shared" / "fixtures"
 FIXTURE = FIXTURES / "ardupilot_quad_dual_sensors_upath.tlog"
@@ -90,8 +93,8 @@ DIFFERENT: dict[tuple[str, str | None], str] = {
     **{("ESC_TELEMETRY_1_TO_4", f): "the fixture README: SITL's ESC telemetry carries no "
        "information (rpm 0, constant current); ours models rpm, current and consumption"
        for f in ("rpm", "current", "totalcurrent", "count")},
-    ("SYS_STATUS", "current_battery"): "SITL's battery model draws ~28 A; the Snapshot's current "
-                                       "is the vehicle's (here a fixed 10 A)",
+    ("SYS_STATUS", "current_battery"): "SITL's battery model draws ~28 A; ours sums the modelled "
+                                       "ESC currents of another airframe",
     ("SERVO_OUTPUT_RAW", None): "checked separately: hover PWM of different airframes "
                                 "(1590 µs vs ≈1760 µs) is within 10× anyway",
     ("VIBRATION", "vibration_x"): "our IMU has MPU-9250 datasheet noise (≈0.06 m/s²), SITL ≈0.003",
@@ -111,29 +114,21 @@ HOVER_S = 20.0
 
 
 def _fly() -> dict[str, list[dict]]:
-    vehicle = load_named_vehicle("tarot650")
-    config = load_sensor_config(default_sensor_config_path())
-    pwm = vehicle.hover_pwm_us()
-    world = World(vehicle, config, seed=1, position_ned=(0, 0, -3), pwm_us=pwm)
-    telemetry = Telemetry(vehicle)
-    servo = vehicle.servo_map.to_servo(pwm, 16)
-    latest: dict = {}
+    """Our recording: the simulated vehicle (lockstep, real MAVLink bytes) takes off in GUIDED
+    to 3 m like the fixture's flight, the fixture's stream rates are requested with
+    SET_MESSAGE_INTERVAL, and HOVER_S of hover are recorded after 5 s of settling."""
+    vehicle = SimVehicle(World(load_named_vehicle("tarot650"),
+                               load_sensor_config(default_sensor_config_path()), seed=1))
+    client = LockstepClient(LockstepLink(vehicle))
+    client.run(1.0)
+    assert vehicle.copter.set_mode(MODES["GUIDED"]) and vehicle.copter.arm()
+    assert vehicle.copter.takeoff(3.0)
+    for msg_id, rate in RATES_HZ.items():
+        client.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, round(1e6 / rate))
+    client.run(10.0)
     out: dict[str, list[dict]] = defaultdict(list)
-    next_due = {msg_id: 0.0 for msg_id in RATES_HZ}
-    while world.t < HOVER_S:
-        samples = world.step(pwm)
-        telemetry.observe(samples)
-        latest.update({(type(s).__name__, s.instance): s for s in samples})
-        due = [m for m, t in next_due.items() if world.t + 1e-9 >= t]
-        if not due:
-            continue
-        snap = Snapshot(world.t, world.truth(), world.motors(), dict(latest), servo, True, 4,
-                        config.origin, 15.2, 10.0, True, 90)
-        for msg_id in due:
-            next_due[msg_id] += 1.0 / RATES_HZ[msg_id]
-            for msg in telemetry.messages(msg_id, snap):
-                wire = over_the_wire(msg, 1, 1)
-                out[wire.get_type()].append(wire.to_dict())
+    for msg in client.run(HOVER_S):
+        out[msg.get_type()].append(msg.to_dict())
     return out
 
 

@@ -7,11 +7,15 @@ from collections import Counter
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from companion.model.params import load_named_vehicle
 from sitl.vehicle.params import ParamStore
-from sitl.vehicle.streams import STREAM_GROUPS, VEHICLE_MESSAGES, StreamScheduler
+from sitl.vehicle.streams import STREAM_GROUPS, StreamScheduler
+from sitl.vehicle.telemetry import Telemetry
 from tests.mavlink_wire import over_the_wire, param_set
 
 M = mavlink
+#: what the vehicle emits: its telemetry's messages and HEARTBEAT
+EMITTED = Telemetry(load_named_vehicle("tarot650")).message_ids | {M.MAVLINK_MSG_ID_HEARTBEAT}
 HEARTBEAT, RAW_IMU = M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_RAW_IMU
 RAW_SENSORS_EMITTED = {RAW_IMU, M.MAVLINK_MSG_ID_SCALED_IMU2, M.MAVLINK_MSG_ID_SCALED_IMU3,
                        M.MAVLINK_MSG_ID_SCALED_PRESSURE}
@@ -25,7 +29,7 @@ def params() -> ParamStore:
 
 @pytest.fixture
 def streams(params: ParamStore) -> StreamScheduler:
-    return StreamScheduler(params)
+    return StreamScheduler(params, emitted=EMITTED)
 
 
 def run(streams: StreamScheduler, seconds: float, start_s: float = 0.0) -> Counter[int]:
@@ -135,7 +139,7 @@ def test_request_data_stream_all_sets_every_group_and_bad_start_stop_is_ignored(
     streams.handle(data_stream(M.MAV_DATA_STREAM_ALL, 4))
     assert all(params.get(streams.rate_param(g)) == 4 for g in STREAM_GROUPS)
     assert params.get("MAV1_PARAMS") == 0  # ArduPilot leaves PARAMS alone
-    assert set(run(streams, 1.0)) == set(VEHICLE_MESSAGES) - {M.MAVLINK_MSG_ID_HOME_POSITION}
+    assert set(run(streams, 1.0)) == set(EMITTED) - {M.MAVLINK_MSG_ID_HOME_POSITION}
 
 
 def test_group_request_re_times_its_messages_over_per_message_intervals(
@@ -160,7 +164,7 @@ def test_param_set_of_this_channels_rate_parameter_changes_the_group(
 
 def test_rates_in_the_parameters_at_start_apply_from_boot(params: ParamStore) -> None:
     params.set("MAV2_POSITION", 10)
-    counts = run(StreamScheduler(params, channel=2), 1.0)
+    counts = run(StreamScheduler(params, channel=2, emitted=EMITTED), 1.0)
     assert counts[M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT] == 10
     assert counts[M.MAVLINK_MSG_ID_LOCAL_POSITION_NED] == 10
 
@@ -195,7 +199,7 @@ def test_commands_for_another_system_and_other_commands(streams: StreamScheduler
 
 def test_schedule_is_deterministic() -> None:
     def trace() -> list[list[int]]:
-        streams = StreamScheduler(ParamStore.load())
+        streams = StreamScheduler(ParamStore.load(), emitted=EMITTED)
         set_interval(streams, RAW_IMU, 20_000)
         streams.handle(data_stream(M.MAV_DATA_STREAM_EXTRA3, 2))
         return [streams.due(k * 0.001) for k in range(3000)]
