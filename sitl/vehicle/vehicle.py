@@ -30,7 +30,9 @@ Checked against ArduPilot (ArduCopter/GCS_Mavlink.cpp, libraries/GCS_MAVLink/GCS
   position and/or velocity, yaw optional; acceleration-only targets are ignored (our position
   controller has no acceleration input yet);
 * TIMESYNC requests (tc1 = 0) answered with our time in ns; SETUP_SIGNING sets the key of
-  every channel (``GCS_MAVLINK::handle_setup_signing``).
+  every channel (``GCS_MAVLINK::handle_setup_signing``); GET_HOME_POSITION sends
+  HOME_POSITION; MAVFTP requests get a NAK (we serve no files, so MAVProxy falls back to the
+  PARAM protocol); a command's unused parameters may be NaN ("unset" in MAVLink).
 
 Messages addressed to another system (target_system not 0 and not ours) are ignored.
 """
@@ -74,6 +76,7 @@ _ATTITUDE_IGNORE = 1 << 7
 _POS_IGNORE, _VEL_IGNORE, _ACC_IGNORE = 0b111, 0b111 << 3, 0b111 << 6
 _YAW_IGNORE = 1 << 10
 _SERVO_CHANNELS = 16
+_FTP_NAK, _FTP_FILE_NOT_FOUND = 129, 10   # MAVFTP opcode and error code (mavlink.io FTP)
 
 
 def default_parm_files() -> tuple[Path, ...]:
@@ -248,27 +251,25 @@ class SimVehicle:
 
     def _on_command(self, channel: MavChannel, msg: mavlink.MAVLink_message) -> None:
         params = (msg.param1, msg.param2, msg.param3, msg.param4)
-        if msg.get_type() == "COMMAND_INT":
-            z = msg.z
-        else:
-            z = msg.param7
-        if not all(math.isfinite(p) for p in params):
-            self._ack(channel, msg, msg.command, mavlink.MAV_RESULT_FAILED)
-            return
+        z = msg.z if msg.get_type() == "COMMAND_INT" else msg.param7
         result = self._command(channel, msg.command, params, z)
         self._ack(channel, msg, msg.command, result)
 
     def _command(self, channel: MavChannel, command: int, p: Sequence[float], z: float) -> int:
+        """Run one command; its MAV_RESULT. Only the parameters a command uses are checked:
+        NaN in the others means "unset" in MAVLink (MAVSDK sends NAV_LAND with yaw NaN)."""
         copter = self.copter
         ok = {True: mavlink.MAV_RESULT_ACCEPTED, False: mavlink.MAV_RESULT_FAILED}
         if command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-            force = int(p[1]) == FORCE_MAGIC
+            force = math.isfinite(p[1]) and int(p[1]) == FORCE_MAGIC
             if p[0] == 1.0:
                 return ok[copter.arm(force)]
             if p[0] == 0.0:
                 return ok[copter.disarm(force)]
             return mavlink.MAV_RESULT_DENIED
         if command == mavlink.MAV_CMD_DO_SET_MODE:
+            if not (math.isfinite(p[0]) and math.isfinite(p[1])):
+                return mavlink.MAV_RESULT_FAILED
             if not int(p[0]) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 return mavlink.MAV_RESULT_UNSUPPORTED
             return ok[copter.set_mode(int(p[1]))]
@@ -281,7 +282,11 @@ class SimVehicle:
         if command == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             channel.send(self.autopilot_version())
             return mavlink.MAV_RESULT_ACCEPTED
+        if command == mavlink.MAV_CMD_GET_HOME_POSITION:
+            return self._request_message(channel, mavlink.MAVLINK_MSG_ID_HOME_POSITION)
         if command == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            if not math.isfinite(p[0]):
+                return mavlink.MAV_RESULT_FAILED
             return self._request_message(channel, int(p[0]))
         return mavlink.MAV_RESULT_UNSUPPORTED
 
@@ -365,6 +370,18 @@ class SimVehicle:
             channel.send(mavlink.MAVLink_timesync_message(
                 tc1=round(self.world.t * 1e9), ts1=msg.ts1))
 
+    def _on_ftp(self, channel: MavChannel, msg: mavlink.MAVLink_message) -> None:
+        """MAVFTP is not served: NAK every request with FileNotFound, so that clients (MAVProxy
+        fetching @PARAM/param.pck) fall back to the PARAM protocol at once."""
+        payload = bytes(msg.payload)
+        seq, session, opcode = int.from_bytes(payload[0:2], "little"), payload[2], payload[3]
+        reply = bytearray(251)
+        reply[0:2] = ((seq + 1) & 0xFFFF).to_bytes(2, "little")
+        reply[2], reply[3], reply[4], reply[5] = session, _FTP_NAK, 1, opcode
+        reply[12] = _FTP_FILE_NOT_FOUND
+        channel.send(mavlink.MAVLink_file_transfer_protocol_message(
+            0, msg.get_srcSystem(), msg.get_srcComponent(), bytes(reply)))
+
     def _on_setup_signing(self, _channel: MavChannel, msg: mavlink.MAVLink_message) -> None:
         key = bytes(msg.secret_key)
         self._signing_key = (key, msg.initial_timestamp) if any(key) else None
@@ -380,6 +397,7 @@ class SimVehicle:
         "SET_POSITION_TARGET_GLOBAL_INT": _on_position_target,
         "TIMESYNC": _on_timesync,
         "SETUP_SIGNING": _on_setup_signing,
+        "FILE_TRANSFER_PROTOCOL": _on_ftp,
     }
 
 

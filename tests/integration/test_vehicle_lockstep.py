@@ -439,3 +439,26 @@ def test_sim_engine_fail_on_the_x8_kills_the_motor_on_that_servo() -> None:
     thrust = vehicle.world.motors().thrust_n
     assert thrust[7] < 1e-6 and min(thrust[:7]) > 0.5        # SERVO5 drives our motor 8 (lag → 0)
     assert altitude(vehicle) == pytest.approx(3.0, abs=1.0)  # the mixer compensates
+
+
+def test_unused_command_params_may_be_nan_as_mavsdk_sends_them(sim) -> None:
+    vehicle, client = sim
+    takeoff(client, 3.0, 5.0)
+    client.command(mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan)     # yaw NaN = unset
+    assert client.ack(mavlink.MAV_CMD_NAV_LAND).result == ACCEPTED
+    assert vehicle.copter.mode == MODES["LAND"]
+    client.command(mavlink.MAV_CMD_DO_SET_MODE, math.nan, GUIDED)  # a used parameter: refused
+    assert client.ack(mavlink.MAV_CMD_DO_SET_MODE).result == FAILED
+
+
+def test_get_home_position_and_ftp_nak(sim) -> None:
+    _, client = sim
+    client.command(mavlink.MAV_CMD_GET_HOME_POSITION)
+    home = client.wait("HOME_POSITION")
+    assert home is not None and home.latitude != 0
+    request = bytearray(251)
+    request[0:2] = (7).to_bytes(2, "little")
+    request[3] = 4                                           # OpenFileRO
+    client.send(mavlink.MAVLink_file_transfer_protocol_message(0, 1, 1, bytes(request)))
+    nak = bytes(client.wait("FILE_TRANSFER_PROTOCOL").payload)
+    assert int.from_bytes(nak[0:2], "little") == 8 and nak[3] == 129 and nak[5] == 4 and nak[12] == 10
