@@ -170,8 +170,8 @@ def _lidar(n: int, get: Get) -> tuple[_Spec, ...]:
     noise = abs(get("SIM_SONAR_RND")) / math.sqrt(3.0)  # σ of ArduPilot's uniform ±RND
     if noise > 0.0:
         specs += (_Spec(target, "noise", "distance", (noise,)),)
-    if get(f"SIM_FTC_RF{n}_FAIL") != 0:
-        specs += (_Spec(target, "dropout", "distance"),)
+    if get(f"SIM_FTC_RF{n}_FAIL") != 0 or get(f"RNGFND{n}_TYPE") == 0:
+        specs += (_Spec(target, "dropout", "distance"),)   # failed, or not configured
     return specs
 
 
@@ -257,7 +257,8 @@ class SimFaults:
                 partial(_imu_gyro, n))
         for n in LIDAR_INSTANCES:
             groups[f"lidar{n}.distance"] = _Group(
-                (f"SIM_FTC_RF{n}_OFS", "SIM_SONAR_RND", f"SIM_FTC_RF{n}_FAIL"), partial(_lidar, n))
+                (f"SIM_FTC_RF{n}_OFS", "SIM_SONAR_RND", f"SIM_FTC_RF{n}_FAIL", f"RNGFND{n}_TYPE"),
+                partial(_lidar, n))
         groups["esc"] = _Group(("SIM_ESC_TELEM",),
                                partial(_dropout_unless, "esc", ("SIM_ESC_TELEM",)))
         return groups

@@ -21,8 +21,9 @@ SENSORS = load_sensor_config(default_sensor_config_path())
 ORIGIN = SENSORS.origin
 #: ArduPilot SITL's default home (CMAC), where the fixtures were recorded
 CMAC = (-35.363262, 149.165237, 584.0)
-#: the fixtures' sensor set (configs/ardupilot/ftc_sensors.parm): a second GPS is configured
-SECOND_GPS = {"SIM_GPS2_ENABLE": 1, "GPS2_TYPE": 1}
+#: the fixtures' sensor set (configs/ardupilot/ftc_sensors.parm, without its SIM_SONAR_RND):
+#: a second GPS and two rangefinders are configured
+FTC_SENSORS = {"SIM_GPS2_ENABLE": 1, "GPS2_TYPE": 1, "RNGFND1_TYPE": 100, "RNGFND2_TYPE": 100}
 #: faults a scenario put in the schedule before SimFaults existed
 SCENARIO = (Fault("gps1", "offset", (1.0, 2.0, 3.0), start=0.5),
             Fault("imu1", "gain", (1.1, 1.1, 1.1), field="accel"),
@@ -32,7 +33,7 @@ DT = 0.0025
 
 def make(vehicle: VehicleParams | None = None, *, seed: int = 5, faults=SCENARIO,
          wind: WindConfig | None = None, origin=(ORIGIN.lat_deg, ORIGIN.lon_deg, ORIGIN.alt_m),
-         overrides=SECOND_GPS) -> tuple[ParamStore, World, SimFaults]:
+         overrides=FTC_SENSORS) -> tuple[ParamStore, World, SimFaults]:
     vehicle = vehicle or load_named_vehicle("tarot650")
     params = ParamStore.load(overrides=overrides)
     world = World(vehicle, SENSORS, wind=wind, faults=faults, seed=seed,
@@ -93,14 +94,14 @@ def test_each_parameter_adds_exactly_its_faults_and_neutral_removes_exactly_thos
     assert world.faults.faults[:len(SCENARIO)] == SCENARIO
     assert len(ours) == len(sim.faults) and all(a is b for a, b in zip(ours, sim.faults))
     for name in values:
-        params.set(name, params.info(name).default if name not in SECOND_GPS else 1)
+        params.set(name, params.info(name).default if name not in FTC_SENSORS else 1)
     assert sim.faults == ()
     assert len(world.faults.faults) == len(SCENARIO)
     assert all(a is b for a, b in zip(world.faults.faults, SCENARIO))
 
 
 def test_values_set_before_construction_apply_at_once() -> None:
-    _, world, sim = make(overrides={"SIM_SONAR_RND": 0.02, "SIM_GPS2_ENABLE": 0})
+    _, world, sim = make(overrides=FTC_SENSORS | {"SIM_SONAR_RND": 0.02, "SIM_GPS2_ENABLE": 0})
     assert {spec(f)[:2] for f in sim.faults} == {("gps2", "dropout"), ("lidar1", "noise"),
                                                  ("lidar2", "noise")}
     assert all(f.start == 0.0 for f in sim.faults)
@@ -315,3 +316,11 @@ def test_set_wind_none_stops_the_air() -> None:
     world.set_wind(None)
     world.step(v.hover_pwm_us())
     assert world.wind is None and world.air_velocity_ned == (0.0, 0.0, 0.0)
+
+
+def test_an_unconfigured_rangefinder_sends_nothing() -> None:
+    params, world, sim = make(faults=())
+    params.set("RNGFND2_TYPE", 0)
+    assert [(f.target, f.kind) for f in sim.faults] == [("lidar2", "dropout")]
+    params.set("RNGFND2_TYPE", 100)
+    assert sim.faults == ()
