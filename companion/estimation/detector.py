@@ -1,0 +1,264 @@
+"""Fault detection, isolation and hardware/software identification (SPEC §7 steps 1–4).
+
+This module owns the FDI state machine of thesis §6.5 / Algorithm 1 and the fault events it
+emits (:class:`FaultEvent`, the ``events`` entries of ``summary.json``, DESIGN.md):
+
+1. detection: ``s12 = 0`` on a voted quantity → ``detected``;
+2. isolation by the DM: ``|s13 − s23| > ε`` → the branch with the smaller agreement with the
+   DM is faulty → ``isolated``; otherwise the fault is reported undetermined (in the
+   ``detected`` event) and the condition is checked again on later cycles;
+3. identification, in the same cycle as the isolation: a residual between the redundant
+   sensors of B1 and B2 above its threshold (Table 6.3) → hardware fault on that sensor of
+   the faulty branch; none → software fault of the faulty branch's KF → ``identified``;
+4. ``s13 = s23 = 0`` while ``s12 = 1`` → the DM is wrong → ``dm_reset`` (reset it to the mean
+   of KF1 and KF2; :mod:`.recovery` turns that into an action).
+
+Where Algorithm 1's nesting disagrees with the §6.5 text (it tests the residuals before the
+branch, repeats the ε test, and its final ``else`` is attached to the residual tests), the
+text's order is followed: detect, then isolate, then diagnose.
+
+Robustness additions (not in the thesis): every condition — s12 = 0, the isolation verdict,
+a residual above threshold, the DM mismatch — must hold ``confirm_cycles`` consecutive
+cycles before it counts, so a single noisy cycle raises nothing; the conditions are tracked
+on every cycle, so a condition that was already established when s12 reaches 0 (a GPS
+residual, typically) lets detection, isolation and identification happen in the same cycle,
+as in the thesis (GPS1 detected and identified at 7.5 s). Each residual can be low-pass
+filtered first (Table 6.3's IMU thresholds are below MEMS noise). After an episode, a
+quantity whose s12 is still 0 is not detected again until s12 has been > 0 for
+``confirm_cycles`` (recovery takes effect on later cycles); likewise for the DM mismatch.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Hashable, Mapping, Sequence
+from dataclasses import asdict, dataclass
+from enum import Enum
+from typing import Any
+
+import numpy as np
+
+from companion.estimation.perception_config import QUANTITIES, RESIDUAL_UNITS, DetectorConfig
+from companion.estimation.voter import Agreement
+
+#: Residual kinds whose sensors can explain a fault seen on each quantity (thesis §6.7:
+#: position faults are checked on GPS and accelerometers, altitude on the lidar only).
+QUANTITY_SENSORS: Mapping[str, tuple[str, ...]] = {
+    "horizontal": ("gps", "accel"),
+    "x": ("gps", "accel"),
+    "y": ("gps", "accel"),
+    "z": ("lidar",),
+    "roll": ("gyro",),
+    "pitch": ("gyro",),
+    "yaw": ("mag",),
+}
+#: Sensor name of each residual kind in B1 and B2 (the vocabulary of companion.faults).
+SENSOR_NAMES: Mapping[str, tuple[str, str]] = {
+    "gps": ("gps1", "gps2"),
+    "mag": ("mag1", "mag2"),
+    "lidar": ("lidar1", "lidar2"),
+    "accel": ("imu1", "imu2"),
+    "gyro": ("imu1", "imu2"),
+}
+BRANCHES = ("B1", "B2")
+FILTERS = ("kf1", "kf2")
+#: Order in which quantities are examined when several reach s12 = 0 in the same cycle:
+#: the horizontal distance first (it is the one horizontal faults are judged on, Fig 6.13).
+_PRIORITY = ("horizontal",) + tuple(q for q in QUANTITIES if q != "horizontal")
+_SI_UNITS = {"gps": "m", "mag": "rad", "lidar": "m", "accel": "m/s²", "gyro": "rad/s"}
+
+
+@dataclass(frozen=True)
+class FaultEvent:
+    """One FDI or recovery event: an entry of ``summary.json``'s ``events`` (DESIGN.md).
+
+    ``kind`` ∈ detected, isolated, identified, recovered, dm_reset; ``branch`` ∈ B1, B2, DM;
+    ``fault`` ∈ hardware, software; ``sensor`` e.g. gps1, lidar2, imu1, kf1; ``t`` in s.
+    """
+
+    t: float
+    kind: str
+    branch: str | None = None
+    fault: str | None = None
+    sensor: str | None = None
+    detail: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+class Phase(Enum):
+    MONITORING = "monitoring"
+    UNDETERMINED = "undetermined"  # detected, faulty branch not yet isolated
+
+
+class LowPass:
+    """First-order low-pass y ← y + α(u − y), α = Δt/(τ + Δt), on a vector; τ = 0 passes u."""
+
+    def __init__(self, tau_s: float) -> None:
+        self.tau_s = tau_s
+        self.value: np.ndarray | None = None
+        self._t: float | None = None
+
+    def update(self, t: float, u: np.ndarray) -> np.ndarray:
+        if self.value is None or self._t is None or self.tau_s == 0.0:
+            self.value = u
+        else:
+            dt = max(t - self._t, 0.0)
+            self.value = self.value + dt / (self.tau_s + dt) * (u - self.value)
+        self._t = t
+        return self.value
+
+
+class _Streak:
+    """How many consecutive cycles the same verdict has been given."""
+
+    def __init__(self) -> None:
+        self.verdict: Hashable = None
+        self.count = 0
+
+    def update(self, verdict: Hashable) -> None:
+        self.count = self.count + 1 if verdict == self.verdict else 1
+        self.verdict = verdict
+
+    def holds(self, verdict: Hashable, cycles: int) -> bool:
+        return self.verdict == verdict and self.count >= cycles
+
+
+class FaultDetector:
+    """The FDI state machine; one :meth:`step` per perception cycle."""
+
+    def __init__(self, config: DetectorConfig) -> None:
+        self._config = config
+        self._n = config.confirm_cycles
+        self._filters = {kind: LowPass(config.residual_tau_s[kind]) for kind in RESIDUAL_UNITS}
+        self._residual = {kind: _Streak() for kind in RESIDUAL_UNITS}
+        self._disagree = {q: _Streak() for q in QUANTITIES}  # verdict: s12 == 0
+        self._isolate = {q: _Streak() for q in QUANTITIES}   # verdict: "B1", "B2" or None
+        self._dm_wrong = {q: _Streak() for q in QUANTITIES}  # verdict: s13 = s23 = 0, s12 = 1
+        self._armed = {q: True for q in QUANTITIES}
+        self._dm_armed = {q: True for q in QUANTITIES}
+        self.phase = Phase.MONITORING
+        self._episode: str | None = None  # quantity of the undetermined detection
+
+    @property
+    def filtered_residuals(self) -> dict[str, float]:
+        """Magnitude of each (filtered) residual, SI; NaN before its first sample."""
+        return {
+            kind: math.nan if f.value is None else float(np.linalg.norm(f.value))
+            for kind, f in self._filters.items()
+        }
+
+    def step(
+        self,
+        t: float,
+        agreements: Mapping[str, Agreement],
+        residuals: Mapping[str, float | Sequence[float]],
+    ) -> list[FaultEvent]:
+        """Advance one cycle at time ``t`` (s) and return the events of this cycle.
+
+        ``agreements``: the voter's indicators per quantity (``VoterOutput.agreements``).
+        ``residuals``: per kind of :data:`RESIDUAL_UNITS`, the *signed* difference
+        sensor1 − sensor2 (scalar or vector, SI; angles wrapped by the caller), so that the
+        low-pass averages noise out; its norm is compared with the threshold. A kind absent
+        this cycle keeps its previous value and verdict.
+        """
+        self._update_conditions(t, agreements, residuals)
+        events: list[FaultEvent] = []
+        if self.phase is Phase.MONITORING:
+            quantity = next((q for q in _PRIORITY if self._armed[q]
+                             and self._disagree[q].holds(True, self._n)), None)
+            if quantity is not None:
+                events += self._detect(t, quantity, agreements[quantity])
+            else:
+                events += self._check_dm(t)
+        else:
+            assert self._episode is not None
+            if self._disagree[self._episode].holds(False, self._n):
+                # s12 came back before the branch could be isolated: nothing to recover.
+                self.phase, self._episode = Phase.MONITORING, None
+            else:
+                events += self._isolate_and_identify(t, self._episode, agreements[self._episode])
+        for q in QUANTITIES:
+            self._armed[q] = self._armed[q] or self._disagree[q].holds(False, self._n)
+            self._dm_armed[q] = self._dm_armed[q] or self._dm_wrong[q].holds(False, self._n)
+        return events
+
+    def _update_conditions(
+        self, t: float, agreements: Mapping[str, Agreement],
+        residuals: Mapping[str, float | Sequence[float]],
+    ) -> None:
+        eps = self._config.isolation_epsilon
+        for q in QUANTITIES:
+            a = agreements[q]
+            self._disagree[q].update(a.s12 == 0.0)
+            isolated = None
+            if abs(a.s13 - a.s23) > eps:
+                isolated = "B1" if a.s13 < a.s23 else "B2"
+            self._isolate[q].update(isolated)
+            self._dm_wrong[q].update(a.s12 == 1.0 and a.s13 == 0.0 and a.s23 == 0.0)
+        for kind, value in residuals.items():
+            filtered = self._filters[kind].update(t, np.atleast_1d(np.asarray(value, float)))
+            above = float(np.linalg.norm(filtered)) > self._config.residual_thresholds[kind]
+            self._residual[kind].update(above)
+
+    def _detect(self, t: float, quantity: str, a: Agreement) -> list[FaultEvent]:
+        """SPEC §7 step 1, then step 2 at once when the isolation is already established."""
+        self.phase, self._episode = Phase.UNDETERMINED, quantity
+        detail = f"s12=0 on {quantity} for {self._n} cycles"
+        followed = self._isolate_and_identify(t, quantity, a)
+        if not followed:
+            detail += (f"; faulty branch undetermined (|s13-s23|={abs(a.s13 - a.s23):.3f}, "
+                       f"eps={self._config.isolation_epsilon}), checking on later cycles")
+        return [FaultEvent(t, "detected", detail=detail), *followed]
+
+    def _isolate_and_identify(self, t: float, quantity: str, a: Agreement) -> list[FaultEvent]:
+        """SPEC §7 steps 2–3; nothing while the isolation is not confirmed."""
+        streak = self._isolate[quantity]
+        if streak.verdict is None or streak.count < self._n:
+            return []
+        branch = str(streak.verdict)
+        isolated = FaultEvent(
+            t, "isolated", branch=branch,
+            detail=f"{quantity}: s13={a.s13:.3f}, s23={a.s23:.3f}, |s13-s23| > "
+                   f"eps={self._config.isolation_epsilon}",
+        )
+        self.phase, self._episode = Phase.MONITORING, None
+        self._disarm(self._disagree, self._armed)
+        return [isolated, self._identify(t, quantity, branch)]
+
+    def _identify(self, t: float, quantity: str, branch: str) -> FaultEvent:
+        """SPEC §7 step 3: hardware on the most exceeded sensor, else software of the KF."""
+        index = BRANCHES.index(branch)
+        thresholds = self._config.residual_thresholds
+        residual = self.filtered_residuals
+        above = [k for k in QUANTITY_SENSORS[quantity] if self._residual[k].holds(True, self._n)]
+        if not above:
+            checked = ", ".join(
+                f"{k} {residual[k]:.3g} <= {thresholds[k]:.3g} {_SI_UNITS[k]}"
+                for k in QUANTITY_SENSORS[quantity]
+            )
+            return FaultEvent(t, "identified", branch=branch, fault="software",
+                              sensor=FILTERS[index], detail=f"{quantity}: residuals {checked}")
+        kind = max(above, key=lambda k: residual[k] / thresholds[k])
+        exceeded = ", ".join(f"{k} {residual[k]:.3g} > {thresholds[k]:.3g} {_SI_UNITS[k]}"
+                             for k in above)
+        return FaultEvent(t, "identified", branch=branch, fault="hardware",
+                          sensor=SENSOR_NAMES[kind][index], detail=f"{quantity}: residual {exceeded}")
+
+    def _check_dm(self, t: float) -> list[FaultEvent]:
+        """SPEC §7 step 4: s13 = s23 = 0 with s12 = 1 → request a DM reset."""
+        quantity = next((q for q in _PRIORITY if self._dm_armed[q]
+                         and self._dm_wrong[q].holds(True, self._n)), None)
+        if quantity is None:
+            return []
+        self._disarm(self._dm_wrong, self._dm_armed)
+        return [FaultEvent(t, "dm_reset", branch="DM",
+                           detail=f"{quantity}: s13=s23=0 with s12=1 for {self._n} cycles; "
+                                  "reset DM to mean(KF1, KF2)")]
+
+    def _disarm(self, streaks: Mapping[str, _Streak], armed: dict[str, bool]) -> None:
+        """Ignore, until they clear, the conditions that currently hold (one episode each)."""
+        for q, streak in streaks.items():
+            if streak.verdict is True:
+                armed[q] = False

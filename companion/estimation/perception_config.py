@@ -1,0 +1,149 @@
+"""Parameters of the fault-tolerant perception (SPEC §7): voter, detector, recovery choices.
+
+This module owns the frozen parameter dataclasses and their loader from
+``configs/perception/*.toml`` (read through :mod:`companion.config`, so every bad value fails
+with an error naming the file, the key and the allowed range). Values are SI inside
+(m, rad, s); the TOML keeps degrees in keys named ``_deg``. The meaning of each key is
+documented in ``configs/perception/thesis.toml``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from types import MappingProxyType
+
+from companion.config import ConfigTable, load_toml
+from companion.model.params import config_dir
+
+#: The voted quantities (SPEC §7, Table 6.2) and the horizontal distance of Fig 6.13.
+LINEAR_QUANTITIES = ("x", "y", "z", "horizontal")
+ANGULAR_QUANTITIES = ("roll", "pitch", "yaw")
+QUANTITIES = ("x", "y", "z", "roll", "pitch", "yaw", "horizontal")
+
+#: Residual kinds between the redundant sensors of B1 and B2 (Table 6.3) and the TOML unit
+#: suffix of their threshold; ``mag`` and ``gyro`` are converted from degrees.
+RESIDUAL_UNITS = {"gps": "m", "mag": "deg", "lidar": "m", "accel": "m_s2", "gyro": "deg_s"}
+
+HARDWARE_RECOVERIES = ("sol1", "sol2", "sol3")
+SOFTWARE_RECOVERIES = ("sol1", "sol2", "sol2_virtual", "sol3")
+
+
+@dataclass(frozen=True)
+class SoftThreshold:
+    """Soft threshold (a, n) of one voted quantity (thesis eq 6.1, Table 6.2); ``a`` in SI."""
+
+    a: float
+    n: float
+
+    def agreement(self, d: float) -> float:
+        """Agreement indicator s_ij of a distance ``d`` ≥ 0 (thesis eq 6.1)."""
+        if d <= self.a:
+            return 1.0
+        if d <= self.n * self.a:
+            return self.n / (self.n - 1.0) * (1.0 - d / (self.n * self.a))
+        return 0.0
+
+
+@dataclass(frozen=True)
+class VoterConfig:
+    """One :class:`SoftThreshold` per name of :data:`QUANTITIES`."""
+
+    thresholds: Mapping[str, SoftThreshold]
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """Detection, isolation and identification parameters (SPEC §7 steps 1–4, Table 6.3).
+
+    ``residual_thresholds`` and ``residual_tau_s`` are keyed by the names of
+    :data:`RESIDUAL_UNITS`, thresholds in SI (m, rad, m/s², rad/s); a time constant of 0
+    means the residual is used unfiltered.
+    """
+
+    isolation_epsilon: float
+    confirm_cycles: int
+    residual_thresholds: Mapping[str, float]
+    residual_tau_s: Mapping[str, float]
+
+
+@dataclass(frozen=True)
+class RecoveryConfig:
+    """Recovery solution chosen per fault type (SPEC §7, thesis §6.6.1–6.6.2)."""
+
+    hardware: str
+    software: str
+
+
+@dataclass(frozen=True)
+class PerceptionConfig:
+    voter: VoterConfig
+    detector: DetectorConfig
+    recovery: RecoveryConfig
+
+
+def _section(table: ConfigTable, key: str) -> ConfigTable:
+    """The required sub-table ``key`` (``ConfigTable.table`` returns None only if optional)."""
+    section = table.table(key)
+    assert section is not None
+    return section
+
+
+def _read_voter(table: ConfigTable) -> VoterConfig:
+    thresholds: dict[str, SoftThreshold] = {}
+    for name in QUANTITIES:
+        q = _section(table, name)
+        if name in ANGULAR_QUANTITIES:
+            a = math.radians(q.number("a_deg", 0.0, 180.0, lo_open=True))
+        else:
+            a = q.number("a_m", 0.0, 100.0, lo_open=True)
+        # n > 1: eq 6.1 divides by n − 1, and n = 1 is the hard threshold.
+        thresholds[name] = SoftThreshold(a=a, n=q.number("n", 1.0, 100.0, lo_open=True))
+        q.finish()
+    table.finish()
+    return VoterConfig(MappingProxyType(thresholds))
+
+
+def _read_detector(table: ConfigTable) -> DetectorConfig:
+    epsilon = table.number("isolation_epsilon", 0.0, 1.0, hi_open=True)
+    cycles = table.integer("confirm_cycles", 1, 1000)
+    th_table = _section(table, "residual_threshold")
+    tau_table = _section(table, "residual_tau_s")
+    thresholds: dict[str, float] = {}
+    taus: dict[str, float] = {}
+    for kind, unit in RESIDUAL_UNITS.items():
+        value = th_table.number(f"{kind}_{unit}", 0.0, 1000.0, lo_open=True)
+        thresholds[kind] = math.radians(value) if unit.startswith("deg") else value
+        taus[kind] = tau_table.number(kind, 0.0, 60.0)
+    th_table.finish()
+    tau_table.finish()
+    table.finish()
+    return DetectorConfig(epsilon, cycles, MappingProxyType(thresholds), MappingProxyType(taus))
+
+
+def _read_recovery(table: ConfigTable) -> RecoveryConfig:
+    config = RecoveryConfig(
+        hardware=table.string("hardware", HARDWARE_RECOVERIES),
+        software=table.string("software", SOFTWARE_RECOVERIES),
+    )
+    table.finish()
+    return config
+
+
+def load_perception_config(path: str | Path) -> PerceptionConfig:
+    """Read and validate a perception TOML file (keys: ``configs/perception/thesis.toml``)."""
+    root = load_toml(path)
+    config = PerceptionConfig(
+        voter=_read_voter(_section(root, "voter")),
+        detector=_read_detector(_section(root, "detector")),
+        recovery=_read_recovery(_section(root, "recovery")),
+    )
+    root.finish()
+    return config
+
+
+def load_named_perception_config(name: str = "thesis") -> PerceptionConfig:
+    """:func:`load_perception_config` of ``configs/perception/NAME.toml``."""
+    return load_perception_config(config_dir() / "perception" / f"{name}.toml")
