@@ -79,4 +79,13 @@ class EscSample:
     temperature_c: float
 
 
-Sample = ImuSample | GpsSample | MagSample | RangeSample | BaroSample | EscSample
+@dataclass(frozen=True, slots=True)
+class MotorPwmSample:
+    """The autopilot's motor commands: PWM pulse widths (µs) in our motor order (motor 1 first)."""
+
+    t: float
+    instance: int
+    pwm_us: tuple[float, ...]
+
+
+Sample = ImuSample | GpsSample | MagSample | RangeSample | BaroSample | EscSample | MotorPwmSample

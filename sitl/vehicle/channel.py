@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-_UNSIGNED_ACCEPTED = frozenset({mavlink.MAVLINK_MSG_ID_RADIO_STATUS})
+from companion.link.wire import new_mav, parse_frames, set_signing
 
 
 @dataclass
@@ -35,24 +35,14 @@ class MavChannel:
 
     def __init__(self, index: int, system_id: int = 1, component_id: int = 1) -> None:
         self.index = index
-        self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
-        self.mav.robust_parsing = True   # bad frames come back as BAD_DATA instead of raising
+        self.mav = new_mav(system_id, component_id)
         self.stats = ChannelStats()
         self._out = bytearray()
 
     def receive(self, data: bytes) -> list[mavlink.MAVLink_message]:
         """Decode ``data``; returns the good messages (bad frames are counted and dropped)."""
-        try:
-            messages = self.mav.parse_buffer(data) or []
-        except mavlink.MAVError:
-            self.stats.bad_frames += 1
-            return []
-        good = []
-        for msg in messages:
-            if msg.get_type() == "BAD_DATA":
-                self.stats.bad_frames += 1
-            else:
-                good.append(msg)
+        good, bad = parse_frames(self.mav, data)
+        self.stats.bad_frames += bad
         self.stats.received += len(good)
         return good
 
@@ -74,14 +64,4 @@ class MavChannel:
     def set_signing_key(self, key: bytes, timestamp: int) -> None:
         """SETUP_SIGNING: sign with ``key`` (32 bytes) from ``timestamp`` (10 µs since
         2015-01-01); an all-zero key turns signing off."""
-        signing = self.mav.signing
-        if not any(key):
-            signing.secret_key = None
-            signing.sign_outgoing = False
-            signing.allow_unsigned_callback = None
-            return
-        signing.secret_key = bytes(key)
-        signing.sign_outgoing = True
-        signing.link_id = self.index
-        signing.timestamp = max(signing.timestamp, timestamp)
-        signing.allow_unsigned_callback = lambda _mav, msg_id: msg_id in _UNSIGNED_ACCEPTED
+        set_signing(self.mav, key, timestamp, link_id=self.index)

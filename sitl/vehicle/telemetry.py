@@ -489,11 +489,15 @@ class Telemetry:
         return [_M.MAVLink_servo_output_raw_message(_int(snap.time_usec, UINT32), 0, *raw)]
 
     def _esc_telemetry(self, snap: Snapshot) -> list[Message]:
+        """ESCs are numbered by output channel, as ArduPilot's are: slot k is the ESC on SERVO
+        k + 1, which drives our motor ``servo_map.channels.index(k + 1)``."""
         classes = (_M.MAVLink_esc_telemetry_1_to_4_message, _M.MAVLink_esc_telemetry_5_to_8_message)
+        channels = self.vehicle.servo_map.channels
+        motor_of_slot = {c - 1: m for m, c in enumerate(channels)}
         out: list[Message] = []
-        for group, cls in enumerate(classes[: (self.vehicle.n_motors + 3) // 4]):
-            motors = range(4 * group, 4 * group + 4)
-            escs = [snap.sample(EscSample, m, ESC_TIMEOUT_S) for m in motors]
+        for group, cls in enumerate(classes[: (max(channels) + 3) // 4]):
+            motors = [motor_of_slot.get(slot) for slot in range(4 * group, 4 * group + 4)]
+            escs = [None if m is None else snap.sample(EscSample, m, ESC_TIMEOUT_S) for m in motors]
             if all(e is None for e in escs):
                 continue
             totals = [self._acc.esc.get(m, _EscTotals()) for m in motors]

@@ -1,0 +1,54 @@
+"""MAVLink link to ArduPilot: transports, decoding into samples, edge validation, the session.
+
+The only package of :mod:`companion` that imports pymavlink. :mod:`.transport` moves bytes
+(URLs or an in-memory link object), :mod:`.decode` turns messages into SI/NED samples,
+:mod:`.validate` rejects implausible samples and watches stream freshness, :mod:`.ardupilot`
+runs the session (heartbeat, stream requests, signing) that ties them together.
+"""
+
+from companion.link.ardupilot import (
+    ArduPilotLink,
+    AutopilotState,
+    LinkStats,
+    StreamRequest,
+    load_signing_key,
+    message_id,
+    message_name,
+    signing_timestamp,
+)
+from companion.link.decode import Decoder, GeodeticOrigin, origin_from, to_ned
+from companion.link.transport import URL_FORMS, Transport, open_transport
+from companion.link.validate import (
+    REASONS,
+    Limits,
+    SampleValidator,
+    StreamValidators,
+    Watchdog,
+    WatchdogEvent,
+    stream_name,
+)
+
+__all__ = [
+    "REASONS",
+    "URL_FORMS",
+    "ArduPilotLink",
+    "AutopilotState",
+    "Decoder",
+    "GeodeticOrigin",
+    "LinkStats",
+    "Limits",
+    "SampleValidator",
+    "StreamRequest",
+    "StreamValidators",
+    "Transport",
+    "Watchdog",
+    "WatchdogEvent",
+    "load_signing_key",
+    "message_id",
+    "message_name",
+    "open_transport",
+    "origin_from",
+    "signing_timestamp",
+    "stream_name",
+    "to_ned",
+]
