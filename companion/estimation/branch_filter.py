@@ -1,0 +1,418 @@
+"""One Kalman branch of the fault-tolerant perception (SPEC §7: KF1 of B1, KF2 of B2).
+
+This module owns :class:`BranchFilter`: an error-state (multiplicative) extended Kalman filter
+built on ``filterpy.kalman.ExtendedKalmanFilter``, fed by one sensor set — an IMU for the
+prediction (SB1/SB3) and a GNSS receiver, a compass and a downward lidar for the corrections
+(SB2/SB4). Each sensor is used at its own rate: :meth:`BranchFilter.predict_imu` integrates
+every IMU sample over its own dt (from the timestamps), the ``update_*`` methods correct the
+state when a sample arrives.
+
+State (12, SI): ``x = [p(3), v(3), δθ(3), b_g(3)]`` — position NED about the given origin (m),
+velocity NED (m/s), the attitude error δθ (rad, a small rotation in NED axes:
+``R_true = (I + [δθ]×)·R̂``) and the gyro bias (rad/s, body FRD). The attitude itself is the
+nominal unit quaternion ``q`` (w, x, y, z; body FRD → NED) kept beside the filter: after every
+correction δθ is folded into ``q`` and reset to 0, so between corrections δθ's mean is 0 and
+``P[6:9, 6:9]`` is the attitude uncertainty.
+
+One filter rather than the suggested split (position KF + attitude EKF): the velocity is
+driven by the accelerometer rotated by the estimated attitude, so a tilt error is a horizontal
+acceleration error; one filter keeps that correlation (F_vθ) and lets GNSS velocity correct
+tilt as well, and it halves the per-sample filterpy overhead of two filters.
+
+Models:
+
+* prediction (each IMU sample, dt from timestamps): ``ω = gyro − b_g``, ``q ← q ⊗ exp(ω·dt)``;
+  ``a = R̂·f + g·e_z`` (specific force to NED plus gravity), ``p ← p + v·dt + ½a·dt²``,
+  ``v ← v + a·dt``; ``F_pv = I·dt``, ``F_vθ = −[a_f]×·dt`` with ``a_f = R̂·f``,
+  ``F_θb = −R̂·dt``; Q from the densities of ``configs/perception/filters.toml``;
+* accelerometer tilt (the mean specific force of every ``accel_tilt_every`` IMU samples, when
+  its norm is within ``accel_tilt_gate_m_s2`` of g): ``f ≈ R̂ᵀ·(0, 0, −g) + R̂ᵀ[(0, 0, −g)]×·δθ``;
+* compass heading: the body field rotated to NED by R̂ must point at the declination;
+  the yaw error is δθ_z (a rotation about NED z changes only the yaw);
+* GNSS: NED position (``pymap3d.geodetic2ned`` about the origin; moved forward by
+  ``v̂ × age`` for the receiver's latency) and NED velocity when finite;
+* lidar: ``−z = range·cos(tilt)``, ``cos(tilt) = R̂[2][2]``, only for a reading inside the
+  sensor's valid range with the beam within ``lidar_max_tilt_deg`` of vertical.
+
+A sample with a non-finite value (or an IMU dt ≤ 0 or above ``max_dt_s``, or a GNSS fix older
+than ``gps_max_age_s``) is rejected and counted (:meth:`BranchFilter.rejected_counts`); an update
+whose innovation covariance is singular, or whose result is not finite, is undone and counted.
+
+Software-fault hook (SPEC §7, thesis §6.7.4–5): :meth:`BranchFilter.force_covariance` forces a
+term of the position covariance block (names of :mod:`companion.faults.vocabulary`: ``xx``,
+``yy``, ``zz``, ``xy``, ``xz``, ``yz``) after every predict and update, as the thesis did.
+
+Independence: a filter holds only its own arrays; the config and origin it is given are
+frozen. Nothing mutable is shared between two instances.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pymap3d
+from filterpy.kalman import ExtendedKalmanFilter
+
+from companion.estimation.filter_config import FilterConfig
+from companion.model.frames import (
+    dcm_from_quat,
+    euler_from_quat,
+    quat_from_euler,
+    quat_multiply,
+    quat_normalize,
+    wrap_pi,
+)
+from companion.model.params import GRAVITY_M_S2
+from companion.samples import GpsSample, ImuSample, MagSample, RangeSample
+
+STATE_SIZE = 12
+#: Slices of the state vector.
+POSITION, VELOCITY, ATTITUDE_ERROR, GYRO_BIAS = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12)
+#: Position covariance terms that :meth:`BranchFilter.force_covariance` accepts.
+COVARIANCE_TERMS = {"xx": (0, 0), "yy": (1, 1), "zz": (2, 2), "xy": (0, 1), "xz": (0, 2),
+                    "yz": (1, 2)}
+#: Keys of :meth:`BranchFilter.rejected_counts`.
+REJECTION_KINDS = ("imu", "imu_dt", "gps", "gps_age", "mag", "lidar", "lidar_tilt", "update")
+
+_GRAVITY_NED = np.array([0.0, 0.0, -GRAVITY_M_S2])   # specific force of a body at rest, NED
+_GRAVITY_NED.flags.writeable = False
+
+
+def _skew(v: Sequence[float]) -> np.ndarray:
+    """[v]×: the matrix of the cross product v × ·."""
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+_SKEW_GRAVITY = _skew(_GRAVITY_NED)
+_SKEW_GRAVITY.flags.writeable = False
+
+
+def _rotation_quat(rx: float, ry: float, rz: float) -> tuple[float, float, float, float]:
+    """exp of the rotation vector (rx, ry, rz) (rad) as a unit quaternion."""
+    angle = math.sqrt(rx * rx + ry * ry + rz * rz)
+    if angle < 1e-12:
+        return quat_normalize((1.0, 0.5 * rx, 0.5 * ry, 0.5 * rz))
+    s = math.sin(0.5 * angle) / angle
+    return (math.cos(0.5 * angle), rx * s, ry * s, rz * s)
+
+
+def _constant(_x: np.ndarray, value: np.ndarray) -> np.ndarray:
+    """A measurement function (Jacobian or prediction) computed before the update call."""
+    return value
+
+
+def _angle_residual(z: np.ndarray, hx: np.ndarray) -> np.ndarray:
+    return np.array([wrap_pi(float(z[0] - hx[0]))])
+
+
+def _finite(values: Sequence[float]) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+class _ErrorStateEkf(ExtendedKalmanFilter):
+    """filterpy's EKF with the state propagated outside: :meth:`BranchFilter.predict_imu`
+    integrates the nonlinear model itself and sets ``F`` for the covariance propagation."""
+
+    def predict_x(self, u: object = 0) -> None:
+        """No linear propagation: ``x`` was already moved by the nonlinear model."""
+
+
+@dataclass(frozen=True)
+class GeoOrigin:
+    """The NED origin (home): WGS-84 lat/lon (deg), altitude (m, the GNSS altitude's datum)
+    and the magnetic declination there (rad, positive east of true north)."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    declination_rad: float
+
+
+@dataclass(frozen=True)
+class BranchState:
+    """A snapshot of a branch filter (read-only arrays): time of its last IMU sample (s,
+    ``None`` before the first), state ``x`` (12), nominal quaternion and covariance ``P``."""
+
+    t: float | None
+    x: np.ndarray
+    quaternion: tuple[float, float, float, float]
+    P: np.ndarray
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.flags.writeable = False
+    return a
+
+
+class BranchFilter:
+    """One Kalman branch: IMU prediction, GNSS / compass / lidar / accelerometer-tilt corrections."""
+
+    def __init__(
+        self,
+        config: FilterConfig,
+        origin: GeoOrigin,
+        *,
+        position_ned: Sequence[float] = (0.0, 0.0, 0.0),
+        velocity_ned: Sequence[float] = (0.0, 0.0, 0.0),
+        euler: Sequence[float] = (0.0, 0.0, 0.0),
+    ) -> None:
+        """A filter started at ``position_ned`` (m), ``velocity_ned`` (m/s) and ZYX ``euler``
+        (roll, pitch, yaw, rad) with the initial uncertainty of ``config``."""
+        self.config = config
+        self.origin = origin
+        pn, m, init = config.process, config.measurement, config.initial
+        ekf = _ErrorStateEkf(dim_x=STATE_SIZE, dim_z=1)
+        ekf.x = np.zeros(STATE_SIZE)
+        ekf.x[POSITION] = position_ned
+        ekf.x[VELOCITY] = velocity_ned
+        ekf.P = np.diag([init.position_m ** 2] * 3 + [init.velocity_m_s ** 2] * 3
+                        + [init.tilt_rad ** 2] * 2 + [init.heading_rad ** 2]
+                        + [init.gyro_bias_rad_s ** 2] * 3)
+        ekf.F = np.eye(STATE_SIZE)
+        self._ekf = ekf
+        self._q = quat_from_euler(*euler)
+        self._t: float | None = None
+        # Q per second of integration: densities² (white accel and velocity walk on v,
+        # gyro white noise on the attitude, bias walk on b_g).
+        self._q_rate = np.diag([0.0] * 3
+                               + [pn.accel_noise_m_s2_rthz ** 2 + pn.velocity_walk_m_s_rts ** 2] * 3
+                               + [pn.gyro_noise_rad_s_rthz ** 2] * 3
+                               + [pn.gyro_bias_walk_rad_s2_rthz ** 2] * 3)
+        self._r_gps = np.diag(np.square(m.gps_position_m + m.gps_velocity_m_s))
+        self._h_gps = np.eye(6, STATE_SIZE)
+        self._r_lidar = np.array([[m.lidar_m ** 2]])
+        self._h_lidar = np.eye(1, STATE_SIZE, 2)
+        self._r_mag = np.array([[m.mag_heading_rad ** 2]])
+        self._h_mag = np.eye(1, STATE_SIZE, 8)
+        self._r_tilt = np.eye(3) * m.accel_tilt_m_s2 ** 2
+        self._h_tilt = np.zeros((3, STATE_SIZE))
+        self._cos_lidar_max_tilt = math.cos(m.lidar_max_tilt_rad)
+        self._accel_sum = [0.0, 0.0, 0.0]
+        self._accel_count = 0
+        self._forced: dict[tuple[int, int], float] = {}
+        self._rejected = dict.fromkeys(REJECTION_KINDS, 0)
+
+    # ------------------------------------------------------------------ accessors
+    @property
+    def t(self) -> float | None:
+        """Time of the last IMU sample integrated (s), ``None`` before the first."""
+        return self._t
+
+    def pose(self) -> np.ndarray:
+        """[x, y, z, φ, θ, ψ]: NED position (m) and ZYX Euler angles (rad): the voter's format."""
+        return np.array([*self._ekf.x[POSITION], *euler_from_quat(self._q)])
+
+    def velocity(self) -> np.ndarray:
+        """NED velocity, m/s."""
+        return self._ekf.x[VELOCITY].copy()
+
+    def quaternion(self) -> tuple[float, float, float, float]:
+        """Attitude (w, x, y, z), body FRD → NED."""
+        return self._q
+
+    def gyro_bias(self) -> np.ndarray:
+        """Estimated gyro bias, rad/s, body FRD."""
+        return self._ekf.x[GYRO_BIAS].copy()
+
+    def state(self) -> np.ndarray:
+        """A copy of the 12-state vector (see module docstring)."""
+        return self._ekf.x.copy()
+
+    def covariance(self) -> np.ndarray:
+        """A copy of the 12×12 covariance P."""
+        return self._ekf.P.copy()
+
+    def covariance_position(self) -> np.ndarray:
+        """A copy of the 3×3 NED position covariance block, m²."""
+        return self._ekf.P[POSITION, POSITION].copy()
+
+    def rejected_counts(self) -> dict[str, int]:
+        """Samples and updates rejected so far, by kind (:data:`REJECTION_KINDS`)."""
+        return dict(self._rejected)
+
+    # ------------------------------------------------------------------ software-fault hook
+    def force_covariance(self, term: str, value: float) -> None:
+        """Force P[term] (and its symmetric entry) to ``value`` after every predict and update
+        from now on (SPEC §7 software fault; ``term`` one of :data:`COVARIANCE_TERMS`)."""
+        if term not in COVARIANCE_TERMS:
+            raise ValueError(f"unknown covariance term {term!r}, known: {', '.join(COVARIANCE_TERMS)}")
+        if not math.isfinite(value):
+            raise ValueError(f"forced covariance value must be finite, got {value!r}")
+        self._forced[COVARIANCE_TERMS[term]] = float(value)
+        self._apply_forced()
+
+    def release_covariance(self, term: str | None = None) -> None:
+        """Stop forcing ``term`` (every term when ``None``); P evolves freely from its value."""
+        if term is None:
+            self._forced.clear()
+        else:
+            self._forced.pop(COVARIANCE_TERMS[term], None)
+
+    def forced_covariance(self) -> dict[str, float]:
+        """The terms currently forced and their values."""
+        names = {ij: name for name, ij in COVARIANCE_TERMS.items()}
+        return {names[ij]: v for ij, v in self._forced.items()}
+
+    def _apply_forced(self) -> None:
+        P = self._ekf.P
+        for (i, j), value in self._forced.items():
+            P[i, j] = P[j, i] = value
+
+    # ------------------------------------------------------------------ state transfer
+    def copy_state(self) -> BranchState:
+        """A read-only snapshot of this filter (independent of its later evolution)."""
+        return BranchState(self._t, _frozen(self._ekf.x), self._q, _frozen(self._ekf.P))
+
+    def reset_from(self, other: BranchState) -> None:
+        """Re-initialise from a healthy branch's snapshot (recovery Sol1, SPEC §7).
+
+        Position, velocity, attitude, their covariance and the clock come from ``other``; the
+        gyro bias and its variance stay this filter's own (they belong to its own IMU), without
+        cross-covariance. Forced covariance terms are not changed (the fault schedule owns them).
+        """
+        ekf = self._ekf
+        nav = slice(0, 9)
+        ekf.x[nav] = other.x[nav]
+        ekf.x[ATTITUDE_ERROR] = 0.0
+        bias_cov = ekf.P[GYRO_BIAS, GYRO_BIAS].copy()
+        ekf.P = np.zeros((STATE_SIZE, STATE_SIZE))
+        ekf.P[nav, nav] = other.P[nav, nav]
+        ekf.P[GYRO_BIAS, GYRO_BIAS] = bias_cov
+        self._q = other.quaternion
+        self._t = other.t
+        self._accel_sum = [0.0, 0.0, 0.0]
+        self._accel_count = 0
+        self._apply_forced()
+
+    # ------------------------------------------------------------------ prediction
+    def predict_imu(self, sample: ImuSample) -> bool:
+        """Integrate one IMU sample over the time since the previous one; False if rejected.
+
+        The first sample only starts the clock. Every ``accel_tilt_every`` integrated samples the
+        mean specific force corrects the tilt.
+        """
+        if not (_finite(sample.accel) and _finite(sample.gyro) and math.isfinite(sample.t)):
+            self._rejected["imu"] += 1
+            return False
+        t_prev, self._t = self._t, sample.t
+        if t_prev is None:
+            return True
+        dt = sample.t - t_prev
+        if not 0.0 < dt <= self.config.process.max_dt_s:
+            self._rejected["imu_dt"] += 1
+            return False
+        ekf = self._ekf
+        x = ekf.x
+        # Attitude: body-frame increment of the bias-corrected rate (R̂ before it, for F).
+        bx, by, bz = x[GYRO_BIAS]
+        gx, gy, gz = sample.gyro
+        rot = dcm_from_quat(self._q)
+        self._q = quat_normalize(quat_multiply(
+            self._q, _rotation_quat((gx - bx) * dt, (gy - by) * dt, (gz - bz) * dt)))
+        # Position and velocity: specific force to NED plus gravity.
+        accel_f = rot @ np.asarray(sample.accel)
+        a = accel_f - _GRAVITY_NED
+        x[POSITION] += x[VELOCITY] * dt + 0.5 * dt * dt * a
+        x[VELOCITY] += a * dt
+        F = ekf.F
+        F[0, 3] = F[1, 4] = F[2, 5] = dt
+        F[VELOCITY, ATTITUDE_ERROR] = _skew(accel_f) * -dt
+        F[ATTITUDE_ERROR, GYRO_BIAS] = rot * -dt
+        ekf.Q = self._q_rate * dt
+        ekf.predict(u=None)
+        self._apply_forced()
+        self._accumulate_tilt(sample.accel)
+        return True
+
+    def _accumulate_tilt(self, accel: Sequence[float]) -> None:
+        s = self._accel_sum
+        s[0] += accel[0]
+        s[1] += accel[1]
+        s[2] += accel[2]
+        self._accel_count += 1
+        if self._accel_count < self.config.measurement.accel_tilt_every:
+            return
+        mean = np.array(s) / self._accel_count
+        self._accel_sum = [0.0, 0.0, 0.0]
+        self._accel_count = 0
+        if abs(float(np.linalg.norm(mean)) - GRAVITY_M_S2) > self.config.measurement.accel_tilt_gate_m_s2:
+            return
+        rot_t = dcm_from_quat(self._q).T
+        self._h_tilt[:, ATTITUDE_ERROR] = rot_t @ _SKEW_GRAVITY
+        self._update(mean, self._h_tilt, rot_t @ _GRAVITY_NED, self._r_tilt)
+
+    # ------------------------------------------------------------------ corrections
+    def update_gps(self, sample: GpsSample) -> bool:
+        """Correct with a GNSS fix (3D fix required): NED position, and velocity when finite."""
+        o = self.origin
+        if not (sample.fix_type >= 3 and _finite((sample.lat_deg, sample.lon_deg, sample.alt_m))):
+            self._rejected["gps"] += 1
+            return False
+        age = 0.0 if self._t is None else self._t - sample.t
+        if not -1e-6 <= age <= self.config.measurement.gps_max_age_s:
+            self._rejected["gps_age"] += 1
+            return False
+        north, east, down = pymap3d.geodetic2ned(sample.lat_deg, sample.lon_deg, sample.alt_m,
+                                                 o.lat_deg, o.lon_deg, o.alt_m)
+        x = self._ekf.x
+        position = np.array([north, east, down]) + x[VELOCITY] * age
+        if _finite(sample.vel_ned):
+            z = np.concatenate([position, sample.vel_ned])
+            h, r = self._h_gps, self._r_gps
+        else:
+            z, h, r = position, self._h_gps[:3], self._r_gps[:3, :3]
+        return self._update(z, h, h @ x, r)
+
+    def update_mag(self, sample: MagSample) -> bool:
+        """Correct the heading with a compass reading (gauss, body FRD)."""
+        if not _finite(sample.field):
+            self._rejected["mag"] += 1
+            return False
+        field_ned = dcm_from_quat(self._q) @ np.asarray(sample.field)
+        if math.hypot(field_ned[0], field_ned[1]) < 1e-6:
+            self._rejected["mag"] += 1
+            return False
+        # Yaw correction that turns the field's NED horizontal direction onto the declination.
+        error = wrap_pi(self.origin.declination_rad - math.atan2(field_ned[1], field_ned[0]))
+        return self._update(np.array([error]), self._h_mag, np.zeros(1), self._r_mag,
+                            _angle_residual)
+
+    def update_lidar(self, sample: RangeSample) -> bool:
+        """Correct the height with a downward range (m) inside its valid range: −z = d·cos(tilt)."""
+        d = sample.distance_m
+        if not (math.isfinite(d) and sample.min_m <= d <= sample.max_m):
+            self._rejected["lidar"] += 1
+            return False
+        _, qx, qy, _ = self._q
+        cos_tilt = 1.0 - 2.0 * (qx * qx + qy * qy)
+        if cos_tilt < self._cos_lidar_max_tilt:
+            self._rejected["lidar_tilt"] += 1
+            return False
+        return self._update(np.array([-d * cos_tilt]), self._h_lidar, self._ekf.x[2:3],
+                            self._r_lidar)
+
+    def _update(self, z: np.ndarray, h: np.ndarray, hx: np.ndarray, r: np.ndarray,
+                residual: Callable[[np.ndarray, np.ndarray], np.ndarray] = np.subtract) -> bool:
+        """filterpy EKF update with a precomputed Jacobian ``h`` and prediction ``hx``; then fold
+        δθ into the quaternion. A singular or non-finite update is undone and counted."""
+        ekf = self._ekf
+        x_before, p_before = ekf.x.copy(), ekf.P.copy()
+        try:
+            ekf.update(z, _constant, _constant, R=r, args=(h,), hx_args=(hx,), residual=residual)
+        except np.linalg.LinAlgError:
+            ekf.x, ekf.P = x_before, p_before
+            self._rejected["update"] += 1
+            return False
+        if not (np.isfinite(ekf.x).all() and np.isfinite(ekf.P).all()):
+            ekf.x, ekf.P = x_before, p_before
+            self._rejected["update"] += 1
+            return False
+        dx, dy, dz = ekf.x[ATTITUDE_ERROR]
+        self._q = quat_normalize(quat_multiply(_rotation_quat(dx, dy, dz), self._q))
+        ekf.x[ATTITUDE_ERROR] = 0.0
+        self._apply_forced()
+        return True

@@ -1,0 +1,164 @@
+"""The dynamic-model branch B3 of the fault-tolerant perception (SPEC §7, thesis §6.4).
+
+This module owns :class:`DynamicModel`: eq 2.24 (``companion.model``: the rotor map PWM →
+per-motor thrust / reaction torque / speed, ``Airframe.wrench`` and
+``RigidBody.derivative``, NED/FRD, 13 states) driven by the motor PWM commands (µs, the
+vehicle's own motor order), predicting ONE step ahead from the voter's previous output.
+
+Each :meth:`DynamicModel.predict` starts from the voted pose ``[x, y, z, φ, θ, ψ]`` (NED m,
+ZYX rad) and the model's own velocity (NED m/s) and body rates (FRD rad/s), integrates one RK4
+step of ``dt`` and returns the predicted pose. The velocity and rates are the model's own
+integration, pulled toward the finite differences of successive voted poses by first-order
+filters of time constants ``velocity_tau_s`` and ``rate_tau_s``
+(``configs/perception/filters.toml``): pure integration would drift without bound under model
+error, pure differences of noisy voted poses would be noise. A velocity given by the caller
+(e.g. the mean of the KF velocities) replaces the model's own. The motors' first-order lag
+(``VehicleParams.motor_time_constant_s``) is modelled as in the plant; the ground (NED z = 0)
+stops a descending model. :meth:`DynamicModel.reset` re-initialises it (DM-mismatch reset to
+mean(KF1, KF2), SPEC §7 step 4).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from companion.estimation.filter_config import DynamicModelConfig
+from companion.model.frames import euler_from_quat, quat_from_euler, quat_multiply, wrap_pi
+from companion.model.params import VehicleParams
+
+_ZERO3 = (0.0, 0.0, 0.0)
+
+
+def _blend_gain(dt: float, tau: float) -> float:
+    """Weight of a new finite difference in a first-order filter of time constant ``tau``."""
+    return 1.0 if tau == 0.0 else dt / (tau + dt)
+
+
+def _body_rates(q_prev: Sequence[float], q_next: Sequence[float], dt: float) -> tuple[float, float, float]:
+    """Body rates (rad/s) that turn ``q_prev`` into ``q_next`` in ``dt``: 2·log(q_prev⁻¹ ⊗ q_next)/dt."""
+    w, x, y, z = quat_multiply((q_prev[0], -q_prev[1], -q_prev[2], -q_prev[3]), q_next)
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    s = math.sqrt(x * x + y * y + z * z)
+    scale = 2.0 / dt if s < 1e-12 else 2.0 * math.atan2(s, w) / (s * dt)
+    return x * scale, y * scale, z * scale
+
+
+class DynamicModel:
+    """Eq 2.24 driven by motor PWM, one step ahead of the voter's previous output."""
+
+    def __init__(self, vehicle: VehicleParams, config: DynamicModelConfig,
+                 pose: Sequence[float] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+                 pwm_us: Sequence[float] | None = None) -> None:
+        """A model at rest at ``pose``; its motors' lagged commands start at ``pwm_us``
+        (default: stopped)."""
+        self.vehicle = vehicle
+        self.config = config
+        self._lag_tau = vehicle.motor_time_constant_s
+        n = vehicle.n_motors
+        self._pwm = [vehicle.rotor.pwm_min_us] * n if pwm_us is None else [float(p) for p in pwm_us]
+        if len(self._pwm) != n:
+            raise ValueError(f"{vehicle.name} has {n} motors, got {len(self._pwm)} PWM values")
+        self.rejected = 0
+        self.reset(pose)
+
+    def reset(self, pose: Sequence[float], velocity_ned: Sequence[float] = _ZERO3,
+              rates_body: Sequence[float] = _ZERO3) -> None:
+        """Re-initialise at ``pose`` (e.g. mean(KF1, KF2) after a DM mismatch) with the given
+        velocity (m/s NED) and body rates (rad/s), zero by default."""
+        self._last_voted: np.ndarray | None = None   # no difference until the next voted pose
+        self._velocity = [float(v) for v in velocity_ned]
+        self._rates = [float(r) for r in rates_body]
+        self._pose = np.array(pose, dtype=float)
+
+    def pose(self) -> np.ndarray:
+        """The last predicted pose [x, y, z, φ, θ, ψ] (m, rad)."""
+        return self._pose.copy()
+
+    def velocity(self) -> np.ndarray:
+        """The model's NED velocity after the last prediction, m/s."""
+        return np.array(self._velocity)
+
+    def rates(self) -> np.ndarray:
+        """The model's body rates after the last prediction, rad/s."""
+        return np.array(self._rates)
+
+    def predict(self, voted_pose: Sequence[float], pwm_us: Sequence[float], dt: float,
+                voted_velocity: Sequence[float] | None = None) -> np.ndarray:
+        """The pose one step of ``dt`` (s) after ``voted_pose`` under motor commands ``pwm_us``.
+
+        Non-finite inputs or ``dt ≤ 0`` are rejected (counted in :attr:`rejected`): the
+        previous prediction is returned unchanged.
+        """
+        pose = np.asarray(voted_pose, dtype=float)
+        finite_velocity = voted_velocity is None or all(math.isfinite(v) for v in voted_velocity)
+        if not (dt > 0.0 and math.isfinite(dt) and np.isfinite(pose).all() and finite_velocity
+                and all(math.isfinite(p) for p in pwm_us) and len(pwm_us) == len(self._pwm)):
+            self.rejected += 1
+            return self._pose.copy()
+        q0 = quat_from_euler(pose[3], pose[4], pose[5])
+        self._track_voted(pose, q0, dt, voted_velocity)
+        wrench, omega_r = self._wrench(pwm_us, dt)
+        s0 = [*pose[:3], *self._velocity, *q0, *self._rates]
+        s = self._rk4(s0, wrench, omega_r, dt)
+        if s[2] >= 0.0 and s[5] >= 0.0:   # on the ground: stopped (as the plant)
+            s[2], s[3], s[4], s[5] = 0.0, 0.0, 0.0, 0.0
+        self._velocity = s[3:6]
+        self._rates = s[10:13]
+        self._pose = np.array([s[0], s[1], s[2], *euler_from_quat(s[6:10])])
+        return self._pose.copy()
+
+    def _track_voted(self, pose: np.ndarray, q: Sequence[float], dt: float,
+                     voted_velocity: Sequence[float] | None) -> None:
+        """Pull the own velocity and rates toward the differences of the voted poses (from the
+        second voted pose after a reset on); a given velocity replaces the own."""
+        last = self._last_voted
+        self._last_voted = pose.copy()
+        if voted_velocity is not None:
+            self._velocity = [float(v) for v in voted_velocity]
+        if last is None:
+            return
+        if voted_velocity is None:
+            k = _blend_gain(dt, self.config.velocity_tau_s)
+            self._velocity = [v + k * ((p - pl) / dt - v)
+                              for v, p, pl in zip(self._velocity, pose[:3], last[:3])]
+        q_last = quat_from_euler(last[3], last[4], last[5])
+        k = _blend_gain(dt, self.config.rate_tau_s)
+        self._rates = [w + k * (d - w) for w, d in zip(self._rates, _body_rates(q_last, q, dt))]
+
+    def _wrench(self, pwm_us: Sequence[float], dt: float) -> tuple[tuple[float, float, float, float], float]:
+        """Rotor wrench [T, τx, τy, τz] and Ω_r of the lagged commands (clamped to the rotor's range)."""
+        rotor = self.vehicle.rotor
+        lo, hi = rotor.pwm_min_us, rotor.pwm_max_us
+        gain = 1.0 if self._lag_tau == 0.0 else 1.0 - math.exp(-dt / self._lag_tau)
+        thrusts, torques, speeds = [], [], []
+        for i, cmd in enumerate(pwm_us):
+            self._pwm[i] += gain * (min(hi, max(lo, cmd)) - self._pwm[i])
+            f, tau, omega = rotor.outputs(self._pwm[i])
+            thrusts.append(f)
+            torques.append(tau)
+            speeds.append(omega)
+        airframe = self.vehicle.airframe
+        return airframe.wrench(thrusts, torques), airframe.residual_rotor_speed(speeds)
+
+    def _rk4(self, s0: list[float], wrench: Sequence[float], omega_r: float, dt: float) -> list[float]:
+        f = self.vehicle.body.derivative
+        k1 = f(s0, wrench, _ZERO3, _ZERO3, omega_r)
+        k2 = f([a + 0.5 * dt * b for a, b in zip(s0, k1)], wrench, _ZERO3, _ZERO3, omega_r)
+        k3 = f([a + 0.5 * dt * b for a, b in zip(s0, k2)], wrench, _ZERO3, _ZERO3, omega_r)
+        k4 = f([a + dt * b for a, b in zip(s0, k3)], wrench, _ZERO3, _ZERO3, omega_r)
+        s = [a + dt / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+             for a, b1, b2, b3, b4 in zip(s0, k1, k2, k3, k4)]
+        norm = math.sqrt(sum(c * c for c in s[6:10]))
+        s[6:10] = [c / norm for c in s[6:10]]
+        return s
+
+
+def pose_error(a: Sequence[float], b: Sequence[float]) -> np.ndarray:
+    """a − b for poses, angles wrapped to (−π, π]."""
+    d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
+    d[3:] = [wrap_pi(float(v)) for v in d[3:]]
+    return d
