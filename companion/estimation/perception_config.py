@@ -144,6 +144,6 @@ def load_perception_config(path: str | Path) -> PerceptionConfig:
     return config
 
 
-def load_named_perception_config(name: str = "thesis") -> PerceptionConfig:
+def load_named_perception_config(name: str = "default") -> PerceptionConfig:
     """:func:`load_perception_config` of ``configs/perception/NAME.toml``."""
     return load_perception_config(config_dir() / "perception" / f"{name}.toml")

@@ -1,0 +1,109 @@
+"""The perception pipeline in lockstep over MAVLink: the simulated ArduCopter hovers, the
+companion's link decodes its duplicated sensors, and the pipeline votes, detects, identifies
+and recovers (SPEC §7, §8: the GPS1 +5 m experiment)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from companion.estimation.branch_filter import GeoOrigin
+from companion.estimation.filter_config import load_named_filter_config
+from companion.estimation.perception import Perception
+from companion.estimation.perception_config import load_named_perception_config
+from companion.link import ArduPilotLink
+from companion.model.params import load_named_vehicle
+from companion.samples import GpsSample
+from sitl.lockstep import LockstepLink
+from sitl.sensors.suite import default_sensor_config_path, load_sensor_config
+from sitl.vehicle.flight import MODES
+from sitl.vehicle.vehicle import SimVehicle
+from sitl.world import World
+
+STREAMS = {"RAW_IMU": 50, "SCALED_IMU2": 50, "GPS_RAW_INT": 5, "GPS2_RAW": 5,
+           "DISTANCE_SENSOR": 20, "SERVO_OUTPUT_RAW": 25}
+SENSORS = load_sensor_config(default_sensor_config_path())
+
+
+class Flight:
+    """Simulated vehicle + lockstep link + companion link + perception, hovering at 3 m."""
+
+    def __init__(self, seed: int = 1) -> None:
+        vehicle = load_named_vehicle("tarot650")
+        self.sim = SimVehicle(World(vehicle, SENSORS, seed=seed))
+        self.lockstep = LockstepLink(self.sim)
+        self.link = ArduPilotLink(self.lockstep, servo_map=vehicle.servo_map)
+        self.link.request_streams(STREAMS)
+        self.outputs = []
+        self.perception: Perception | None = None
+        self._vehicle = vehicle
+        self.run(1.0)
+        copter = self.sim.copter
+        assert copter.set_mode(MODES["GUIDED"]) and copter.arm() and copter.takeoff(3.0)
+
+    def run(self, seconds: float) -> None:
+        for _ in range(round(seconds / self.sim.world.dt)):
+            self.lockstep.step()
+            samples = self.link.poll(self.lockstep.t)
+            if self.perception is None:
+                self._start(samples)
+            if self.perception is not None:
+                self.outputs += self.perception.step(samples, self.lockstep.t)
+
+    def _start(self, samples) -> None:
+        """Start the pipeline on the first GPS1 fix once the link knows the home origin."""
+        origin = self.link.origin
+        gps = next((s for s in samples if isinstance(s, GpsSample) and s.instance == 0), None)
+        if origin is None or gps is None:
+            return
+        geo = GeoOrigin(origin.lat_deg, origin.lon_deg, origin.alt_m,
+                        math.radians(SENSORS.origin.declination_deg))
+        self.perception = Perception(self._vehicle, load_named_perception_config(),
+                                     load_named_filter_config(), geo)
+
+    def truth_error_m(self) -> float:
+        pose = self.outputs[-1].pose
+        return float(np.linalg.norm(np.subtract(pose[:3], self.sim.world.truth().position_ned)))
+
+
+@pytest.fixture(scope="module")
+def glitch_flight() -> Flight:
+    flight = Flight()
+    flight.run(20.0)
+    flight.fault_free_events = list(flight.perception.events)
+    flight.glitch_t = flight.lockstep.t
+    flight.sim.params.set("SIM_GPS1_GLTCH_X", 4.5e-5)   # ≈ +5 m north (degrees, as ArduPilot)
+    flight.sim.params.set("SIM_GPS1_GLTCH_Y", 6.9e-5)   # ≈ +5 m east at 49.4° N
+    flight.run(8.0)
+    return flight
+
+
+def test_hover_is_voted_without_false_alarm(glitch_flight: Flight) -> None:
+    assert glitch_flight.fault_free_events == []
+
+
+def test_gps1_jump_is_detected_isolated_identified_and_recovered(glitch_flight: Flight) -> None:
+    events = [e for e in glitch_flight.perception.events]
+    kinds = [e.kind for e in events]
+    assert kinds[:4] == ["detected", "isolated", "identified", "recovered"], events
+    identified = events[2]
+    assert (identified.branch, identified.fault, identified.sensor) == ("B1", "hardware", "gps1")
+    latency = identified.t - glitch_flight.glitch_t
+    # Measured 5.1 s (thesis: 0.5 s). Our KF1 trusts GPS velocity, which a position glitch
+    # leaves unchanged, so its position walks to the jumped fix over seconds before s12 = 0
+    # (d > n·a = 3 m), and the DM follows the vote until |s13 − s23| > ε. The GPS residual
+    # (8 m > 2 m) is there at once: using it for detection is the open work of issue 3.
+    assert latency < 6.0, f"identified {latency:.2f} s after the jump (measured 5.1 s)"
+
+
+def test_voted_position_follows_the_healthy_branch_after_recovery(glitch_flight: Flight) -> None:
+    """After recovery (hardware Sol3: B1 replaced by mean(KF2, DM)) the vote sits within the
+    voter's agreement distance a = 0.5 m of the healthy branch, while GPS1 is still 7 m off.
+    Its error to the truth is the healthy receiver's own (0.5 m Gauss–Markov per axis in
+    configs/sensors): bounded at 1.5 m here, not at a."""
+    last = glitch_flight.outputs[-1]
+    healthy = last.branch_poses["B2"]
+    assert np.linalg.norm(last.pose[:2] - healthy[:2]) < 0.5
+    assert glitch_flight.truth_error_m() < 1.5
