@@ -25,6 +25,12 @@ def _version() -> str:
         return "unknown (not installed)"
 
 
+def _bench_perception(args: argparse.Namespace) -> int:
+    from sitl import bench_perception
+
+    return bench_perception.run(args.vehicle, args.duration)
+
+
 def _bench_plant(args: argparse.Namespace) -> int:
     from sitl import bench
 
@@ -110,6 +116,15 @@ def build_parser() -> argparse.ArgumentParser:
                        help="python of a venv with rotorpy installed, to run RotorPy's hover beside "
                             "ours (default $FTC_ROTORPY_PYTHON; skipped when unset)")
     plant.set_defaults(handler=_bench_plant)
+    perception = which.add_parser(
+        "perception", help="perception cost per IMU sample (both KFs, DM, voter, detector)",
+        description="Time the perception pipeline per IMU sample over a recorded simulator "
+                    "hover. Ends with a JSON line {perception_us_median, perception_us_p99}.")
+    perception.add_argument("--vehicle", default="tarot650", choices=VEHICLES,
+                            help="vehicle config (default tarot650)")
+    perception.add_argument("--duration", type=float, default=20.0,
+                            help="simulated seconds of hover to replay (default 20)")
+    perception.set_defaults(handler=_bench_perception)
     return parser
 
 
