@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from pathlib import Path
 from importlib.metadata import PackageNotFoundError, version
 
 from companion.config import ConfigError
@@ -23,6 +24,21 @@ def _version() -> str:
         return version("ftc-companion")
     except PackageNotFoundError:
         return "unknown (not installed)"
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from companion.app.replay import replay
+
+    try:
+        result = replay(args.log, args.out, args.vehicle)
+    except FileNotFoundError as exc:
+        print(f"ftc replay: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    metrics = result.summary["metrics"]
+    print(f"ftc replay: {len(result.summary['events'])} events, false alarms "
+          f"{metrics['false_alarms']}, voted position RMS vs truth {metrics['voter_error_rms_m']} m; "
+          f"wrote {result.run_dir / 'summary.json'}")
+    return EXIT_OK
 
 
 def _bench_perception(args: argparse.Namespace) -> int:
@@ -101,6 +117,19 @@ def build_parser() -> argparse.ArgumentParser:
                       help="extra ArduPilot .parm file applied at boot after "
                            "configs/ardupilot/ftc_sensors.parm (repeatable)")
     sitl.set_defaults(handler=_sitl)
+
+    replay = commands.add_parser(
+        "replay", help="run the perception pipeline over a recorded .tlog",
+        description="Replay a MAVLink log (ours or ArduPilot's) through the companion's link and "
+                    "perception pipeline, offline; writes events.jsonl and summary.json (voted "
+                    "position against the log's SIMSTATE truth, detection latencies from the "
+                    "log's SIM_* fault parameter echoes).")
+    replay.add_argument("log", type=Path, metavar="FILE.tlog", help="the MAVLink log")
+    replay.add_argument("--out", type=Path, required=True, metavar="DIR", help="run directory to write")
+    replay.add_argument("--vehicle", default="tarot650", choices=VEHICLES,
+                        help="vehicle model of the dynamic-model branch and motor order "
+                             "(default tarot650; modulo_x8 for OctaQuad logs)")
+    replay.set_defaults(handler=_replay)
 
     bench = commands.add_parser("bench", help="measure the speed of a component")
     which = bench.add_subparsers(dest="bench", metavar="WHAT", required=True)

@@ -1,0 +1,153 @@
+"""``ftc replay FILE.tlog``: the perception pipeline over a recorded flight, offline.
+
+The log goes through the live path — :class:`~companion.link.tlog.TlogReplay` as the transport
+of an :class:`~companion.link.ArduPilotLink` (decoding, validation, watchdog), then
+:class:`~companion.estimation.perception.Perception` — with the log's own clock (seconds since
+its first message). The pipeline starts on the first GPS1 fix once the link has the home origin
+(HOME_POSITION / GPS_GLOBAL_ORIGIN). The magnetic declination is taken from the recording's
+truth (SIMSTATE yaw against the first level compass heading) when the log has it — real
+ArduPilot SITL logs do — else 0.
+
+Written to the run directory (DESIGN.md "Outputs of a run"): ``events.jsonl`` (one line per
+event, flushed as it happens) and ``summary.json`` with the metrics. Injection instants are
+the log's PARAM_VALUE echoes of non-zero SIM_* fault parameters; latencies are measured from
+the first, and are null when the log has none.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pymap3d
+
+from companion.estimation.branch_filter import GeoOrigin
+from companion.estimation.filter_config import load_named_filter_config
+from companion.estimation.perception import Perception
+from companion.estimation.perception_config import load_named_perception_config
+from companion.link import ArduPilotLink
+from companion.link.tlog import TlogReplay, TruthFix
+from companion.model.frames import quat_from_euler, rotate_body_to_ned, wrap_pi
+from companion.model.params import load_named_vehicle
+from companion.samples import GpsSample, MagSample
+
+#: SIM_* parameters whose non-zero value is a fault injection (ArduCopter SITL names)
+_FAULT_PARAMS = ("SIM_GPS1_GLTCH", "SIM_GPS2_GLTCH", "SIM_ENGINE_FAIL", "SIM_ACC", "SIM_GYR",
+                 "SIM_FTC_")
+
+
+@dataclass
+class ReplayResult:
+    summary: dict
+    run_dir: Path
+
+
+def _injection_start(replay: TlogReplay) -> float | None:
+    starts = [p.t for p in replay.params
+              if p.name.startswith(_FAULT_PARAMS) and p.value != 0.0]
+    return min(starts) if starts else None
+
+
+def _declination(truth: TruthFix | None, mag: MagSample) -> float:
+    """Declination (rad) = true yaw − magnetic heading of the level-compensated field."""
+    if truth is None:
+        return 0.0
+    level = rotate_body_to_ned(quat_from_euler(truth.roll, truth.pitch, 0.0), mag.field)
+    return wrap_pi(truth.yaw - math.atan2(-level[1], level[0]))
+
+
+def replay(log: Path, out_dir: Path, vehicle_name: str) -> ReplayResult:
+    """Run the pipeline over ``log``; write ``out_dir``; return the summary."""
+    vehicle = load_named_vehicle(vehicle_name)
+    source = TlogReplay(log)
+    link = ArduPilotLink(source, servo_map=vehicle.servo_map)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    events_file = (out_dir / "events.jsonl").open("w")
+    perception: Perception | None = None
+    first_mag: MagSample | None = None
+    errors: list[float] = []
+    t = 0.0
+    autopilot_t = 0.0           # the samples' clock: the autopilot's boot time, s
+    offset = 0.0                # log time − autopilot time, fixed when the pipeline starts
+    try:
+        while (step_t := source.advance()) is not None:
+            t = step_t
+            samples = link.poll(t)
+            autopilot_t = max([autopilot_t, *(s.t for s in samples)])
+            first_mag = first_mag or next((s for s in samples if isinstance(s, MagSample)
+                                           and s.instance == 0), None)
+            if perception is None:
+                perception = _start(vehicle, link, samples, source, first_mag)
+                if perception is None:
+                    continue
+                offset = t - autopilot_t
+            for output in perception.step(samples, autopilot_t):
+                for event in output.events:
+                    events_file.write(json.dumps(_on_log_clock(event.to_dict(), offset)) + "\n")
+                    events_file.flush()
+                if source.truth and link.origin is not None:
+                    errors.append(_horizontal_error(output.pose, source.truth[-1], link.origin))
+    finally:
+        events_file.close()
+        source.close()
+    events = [] if perception is None else [_on_log_clock(e.to_dict(), offset)
+                                            for e in perception.events]
+    summary = _summary(log, vehicle_name, t, source, events, errors, link)
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return ReplayResult(summary, out_dir)
+
+
+def _on_log_clock(event: dict, offset: float) -> dict:
+    """An event re-stamped from the autopilot's clock to the log's (s since its first message)."""
+    return {**event, "t": round(event["t"] + offset, 4)}
+
+
+def _start(vehicle, link: ArduPilotLink, samples, source: TlogReplay,
+           mag: MagSample | None) -> Perception | None:
+    origin = link.origin
+    gps = next((s for s in samples if isinstance(s, GpsSample) and s.instance == 0), None)
+    if origin is None or gps is None or mag is None:
+        return None
+    truth = source.truth[-1] if source.truth else None
+    geo = GeoOrigin(origin.lat_deg, origin.lon_deg, origin.alt_m, _declination(truth, mag))
+    n, e, d = pymap3d.geodetic2ned(gps.lat_deg, gps.lon_deg, gps.alt_m,
+                                   origin.lat_deg, origin.lon_deg, origin.alt_m)
+    yaw = truth.yaw if truth is not None else 0.0
+    return Perception(vehicle, load_named_perception_config(), load_named_filter_config(), geo,
+                      pose=(n, e, d, 0.0, 0.0, yaw))
+
+
+def _horizontal_error(pose: np.ndarray, truth: TruthFix, origin) -> float:
+    n, e, _ = pymap3d.geodetic2ned(truth.lat_deg, truth.lon_deg, origin.alt_m,
+                                   origin.lat_deg, origin.lon_deg, origin.alt_m)
+    return float(math.hypot(pose[0] - n, pose[1] - e))
+
+
+def _summary(log: Path, vehicle: str, duration: float, source: TlogReplay,
+             events: list[dict], errors: list[float], link: ArduPilotLink) -> dict:
+    start = _injection_start(source)
+    detected = [e for e in events if e["kind"] == "detected"]
+    identified = [e for e in events if e["kind"] == "identified"]
+
+    def latency(found: list[dict]) -> float | None:
+        after = [] if start is None else [e["t"] - start for e in found if e["t"] >= start]
+        return round(min(after), 3) if after else None
+
+    false_alarms = len([e for e in detected if start is None or e["t"] < start])
+    return {
+        "scenario": log.stem, "seed": None, "vehicle": vehicle, "duration_s": round(duration, 3),
+        "events": events,
+        "metrics": {
+            "detection_latency_s": latency(detected),
+            "identification_latency_s": latency(identified),
+            "false_alarms": false_alarms,
+            "voter_error_rms_m": (round(float(np.sqrt(np.mean(np.square(errors)))), 3)
+                                  if errors else None),
+            "voter_error_max_m": round(max(errors), 3) if errors else None,
+            "rejected_samples": link.rejected,
+            "bad_frames": source.bad_data + link.stats.bad_frames,
+        },
+    }
