@@ -13,6 +13,16 @@ emits (:class:`FaultEvent`, the ``events`` entries of ``summary.json``, DESIGN.m
 4. ``s13 = s23 = 0`` while ``s12 = 1`` → the DM is wrong → ``dm_reset`` (reset it to the mean
    of KF1 and KF2; :mod:`.recovery` turns that into an action).
 
+Residual path (beyond the thesis, ``residual_detection`` in the config): a residual between
+redundant sensors that stays above its threshold is itself a detection. Which of the two
+sensors is faulty is decided against the DM's prediction — the sensor farther from it, when
+it is farther than the residual's threshold and at least twice as far as its twin
+(``deviations``, given per sensor by the caller);
+the events are the same (``detected``, ``isolated``, ``identified`` hardware) in one cycle,
+with the voter's detections of the quantities that sensor explains disarmed for the
+episode. Only sensors with an absolute reference in the DM take this path (GPS position,
+lidar height, compass heading); IMU faults still go through the voter.
+
 Where Algorithm 1's nesting disagrees with the §6.5 text (it tests the residuals before the
 branch, repeats the ε test, and its final ``else`` is attached to the residual tests), the
 text's order is followed: detect, then isolate, then diagnose.
@@ -62,6 +72,11 @@ SENSOR_NAMES: Mapping[str, tuple[str, str]] = {
 }
 BRANCHES = ("B1", "B2")
 FILTERS = ("kf1", "kf2")
+#: Quantities each residual kind explains, and the residual kinds the residual path may use.
+_EXPLAINS: Mapping[str, tuple[str, ...]] = {
+    kind: tuple(q for q, kinds in QUANTITY_SENSORS.items() if kind in kinds)
+    for kind in ("gps", "lidar", "mag")}
+_DEVIATION_RATIO = 2.0   # the faulty sensor is at least this many times farther from the DM
 #: Order in which quantities are examined when several reach s12 = 0 in the same cycle:
 #: the horizontal distance first (it is the one horizontal faults are judged on, Fig 6.13).
 _PRIORITY = ("horizontal",) + tuple(q for q in QUANTITIES if q != "horizontal")
@@ -138,6 +153,7 @@ class FaultDetector:
         self._dm_wrong = {q: _Streak() for q in QUANTITIES}  # verdict: s13 = s23 = 0, s12 = 1
         self._armed = {q: True for q in QUANTITIES}
         self._dm_armed = {q: True for q in QUANTITIES}
+        self._residual_armed = {kind: True for kind in _EXPLAINS}
         self.phase = Phase.MONITORING
         self._episode: str | None = None  # quantity of the undetermined detection
 
@@ -154,6 +170,7 @@ class FaultDetector:
         t: float,
         agreements: Mapping[str, Agreement],
         residuals: Mapping[str, float | Sequence[float]],
+        deviations: Mapping[str, float] | None = None,
     ) -> list[FaultEvent]:
         """Advance one cycle at time ``t`` (s) and return the events of this cycle.
 
@@ -161,17 +178,16 @@ class FaultDetector:
         ``residuals``: per kind of :data:`RESIDUAL_UNITS`, the *signed* difference
         sensor1 − sensor2 (scalar or vector, SI; angles wrapped by the caller), so that the
         low-pass averages noise out; its norm is compared with the threshold. A kind absent
-        this cycle keeps its previous value and verdict.
+        this cycle keeps its previous value and verdict. ``deviations``: per sensor name
+        (gps1, lidar2, mag1, ...), its distance to the DM's prediction (m, or rad for the
+        compass), for the residual path.
         """
         self._update_conditions(t, agreements, residuals)
         events: list[FaultEvent] = []
         if self.phase is Phase.MONITORING:
-            quantity = next((q for q in _PRIORITY if self._armed[q]
-                             and self._disagree[q].holds(True, self._n)), None)
-            if quantity is not None:
-                events += self._detect(t, quantity, agreements[quantity])
-            else:
-                events += self._check_dm(t)
+            if self._config.residual_detection and deviations:
+                events = self._residual_path(t, deviations)
+            events = events or self._monitor(t, agreements)
         else:
             assert self._episode is not None
             if self._disagree[self._episode].holds(False, self._n):
@@ -182,7 +198,48 @@ class FaultDetector:
         for q in QUANTITIES:
             self._armed[q] = self._armed[q] or self._disagree[q].holds(False, self._n)
             self._dm_armed[q] = self._dm_armed[q] or self._dm_wrong[q].holds(False, self._n)
+        for kind in _EXPLAINS:
+            self._residual_armed[kind] = (self._residual_armed[kind]
+                                          or self._residual[kind].holds(False, self._n))
         return events
+
+    def _monitor(self, t: float, agreements: Mapping[str, Agreement]) -> list[FaultEvent]:
+        """SPEC §7 steps 1 and 4 while no episode is open."""
+        quantity = next((q for q in _PRIORITY if self._armed[q]
+                         and self._disagree[q].holds(True, self._n)), None)
+        if quantity is not None:
+            return self._detect(t, quantity, agreements[quantity])
+        return self._check_dm(t)
+
+    def _residual_path(self, t: float, deviations: Mapping[str, float]) -> list[FaultEvent]:
+        """A confirmed residual, the faulty sensor chosen by its distance to the DM."""
+        for kind, quantities in _EXPLAINS.items():
+            if not (self._residual_armed[kind] and self._residual[kind].holds(True, self._n)):
+                continue
+            names = SENSOR_NAMES[kind]
+            d = [deviations.get(name, math.nan) for name in names]
+            if not all(math.isfinite(x) for x in d):
+                continue
+            far = 0 if d[0] > d[1] else 1
+            threshold = self._config.residual_thresholds[kind]
+            if d[far] <= threshold or d[far] < _DEVIATION_RATIO * d[1 - far]:
+                continue   # the DM cannot tell them apart (yet), or both are near it
+            self._residual_armed[kind] = False
+            for q in quantities:
+                self._armed[q] = False   # the voter's view of the same fault: one episode
+            residual = self.filtered_residuals[kind]
+            unit = _SI_UNITS[kind]
+            branch = BRANCHES[far]
+            return [
+                FaultEvent(t, "detected", detail=f"residual {kind} {residual:.3g} > "
+                           f"{self._config.residual_thresholds[kind]:.3g} {unit} for {self._n} cycles"),
+                FaultEvent(t, "isolated", branch=branch,
+                           detail=f"{names[far]} {d[far]:.3g} {unit} from the DM, "
+                                  f"{names[1 - far]} {d[1 - far]:.3g} {unit}"),
+                FaultEvent(t, "identified", branch=branch, fault="hardware", sensor=names[far],
+                           detail=f"residual {kind} {residual:.3g} {unit}"),
+            ]
+        return []
 
     def _update_conditions(
         self, t: float, agreements: Mapping[str, Agreement],

@@ -151,7 +151,8 @@ class Perception:
         self._voted = np.asarray(vote.pose, dtype=float)
         residuals = self._residuals(t)
         settled = self._started is not None and t - self._started >= self.settle_s
-        events = self.detector.step(t, vote.agreements, residuals) if settled else []
+        events = (self.detector.step(t, vote.agreements, residuals, self._deviations(t, dm_pose))
+                  if settled else [])
         for event in list(events):
             response = self.recovery.respond(event)
             if response is not None:
@@ -189,6 +190,24 @@ class Perception:
         if (pair := self._fresh("lidar", t)) is not None:
             cos_tilt = math.cos(roll) * math.cos(pitch)
             out["lidar"] = (pair[0].distance_m - pair[1].distance_m) * cos_tilt
+        return out
+
+    def _deviations(self, t: float, dm_pose: np.ndarray) -> dict[str, float]:
+        """Each fresh absolute sensor's distance to the DM's prediction (the detector's residual
+        path): GPS horizontal position (m), lidar height (m), compass heading (rad, true)."""
+        out: dict[str, float] = {}
+        roll, pitch = dm_pose[3], dm_pose[4]
+        for (kind, instance), sample in self._latest.items():
+            if t - sample.t > RESIDUAL_FRESH_S:
+                continue
+            name = f"{kind}{instance + 1}"
+            if kind == "gps":
+                out[name] = float(np.linalg.norm(self._ned(sample)[:2] - dm_pose[:2]))
+            elif kind == "lidar":
+                out[name] = abs(sample.distance_m * math.cos(roll) * math.cos(pitch) + dm_pose[2])
+            elif kind == "mag":
+                heading = _heading(sample.field, roll, pitch) + self.origin.declination_rad
+                out[name] = abs(wrap_pi(heading - dm_pose[5]))
         return out
 
     def _ned(self, gps: GpsSample) -> np.ndarray:

@@ -67,6 +67,7 @@ class DetectorConfig:
     confirm_cycles: int
     residual_thresholds: Mapping[str, float]
     residual_tau_s: Mapping[str, float]
+    residual_detection: bool = False   # beyond the thesis: see detector.py "residual path"
 
 
 @dataclass(frozen=True)
@@ -109,6 +110,7 @@ def _read_voter(table: ConfigTable) -> VoterConfig:
 def _read_detector(table: ConfigTable) -> DetectorConfig:
     epsilon = table.number("isolation_epsilon", 0.0, 1.0, hi_open=True)
     cycles = table.integer("confirm_cycles", 1, 1000)
+    residual_detection = table.boolean("residual_detection", default=False)
     th_table = _section(table, "residual_threshold")
     tau_table = _section(table, "residual_tau_s")
     thresholds: dict[str, float] = {}
@@ -120,7 +122,8 @@ def _read_detector(table: ConfigTable) -> DetectorConfig:
     th_table.finish()
     tau_table.finish()
     table.finish()
-    return DetectorConfig(epsilon, cycles, MappingProxyType(thresholds), MappingProxyType(taus))
+    return DetectorConfig(epsilon, cycles, MappingProxyType(thresholds), MappingProxyType(taus),
+                          residual_detection)
 
 
 def _read_recovery(table: ConfigTable) -> RecoveryConfig:

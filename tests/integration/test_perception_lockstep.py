@@ -91,11 +91,11 @@ def test_gps1_jump_is_detected_isolated_identified_and_recovered(glitch_flight: 
     identified = events[2]
     assert (identified.branch, identified.fault, identified.sensor) == ("B1", "hardware", "gps1")
     latency = identified.t - glitch_flight.glitch_t
-    # Measured 5.1 s (thesis: 0.5 s). Our KF1 trusts GPS velocity, which a position glitch
-    # leaves unchanged, so its position walks to the jumped fix over seconds before s12 = 0
-    # (d > n·a = 3 m), and the DM follows the vote until |s13 − s23| > ε. The GPS residual
-    # (8 m > 2 m) is there at once: using it for detection is the open work of issue 3.
-    assert latency < 6.0, f"identified {latency:.2f} s after the jump (measured 5.1 s)"
+    # Measured 0.49 s (thesis: 0.5 s): the GPS (5 Hz, 0.12 s latency) delivers the first
+    # jumped fix up to 0.32 s after the parameter change; the residual path of the detector
+    # (configs/perception/default.toml) confirms it over 5 cycles and isolates it against the
+    # DM. With the thesis's voter-first order alone this took 5.1 s.
+    assert latency < 0.75, f"identified {latency:.2f} s after the jump (measured 0.49 s)"
 
 
 def test_voted_position_follows_the_healthy_branch_after_recovery(glitch_flight: Flight) -> None:

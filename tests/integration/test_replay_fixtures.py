@@ -54,6 +54,8 @@ def test_gps1_glitch_is_identified_as_gps1_hardware_on_b1(summaries) -> None:
     summary = summaries["ardupilot_quad_gps1_glitch"]
     identified = [e for e in summary["events"] if e["kind"] == "identified"]
     assert [(e["branch"], e["fault"], e["sensor"]) for e in identified] == [("B1", "hardware", "gps1")]
-    # Measured 6.5 s after the SIM_GPS1_GLTCH echo; the issue asks for 0.5 s (ArduPilot's EKF
-    # switched lanes in 0.17 s): the open work of issue 3 (see test_perception_lockstep).
-    assert summary["metrics"]["identification_latency_s"] < 7.5
+    # Within 0.5 s of the SIM_GPS1_GLTCH echo (measured 0.228 s; the first jumped GPS1 sample
+    # arrives ≈ 0.2 s after it). ArduPilot's EKF switched lanes at 0.17 s but never named the
+    # receiver, and said "GPS Glitch or Compass error" after 1.37 s.
+    assert summary["metrics"]["identification_latency_s"] < 0.5
+    assert summary["metrics"]["voter_error_max_m"] < 0.5     # the jump never reached the vote

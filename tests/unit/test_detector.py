@@ -199,3 +199,40 @@ def test_confirm_cycles_is_configurable() -> None:
     det = FaultDetector(replace(CONFIG, confirm_cycles=1))
     events = det.step(0.0, agreements(z=Agreement(0.0, 0.0, 1.0)), HEALTHY)
     assert kinds(events) == ["detected", "isolated", "identified"]
+
+
+# --- residual path (beyond the thesis; configs/perception/default.toml) ----------------------
+
+RESIDUAL_PATH = replace(CONFIG, residual_detection=True)
+JUMP = {"gps": (5.0, 5.0)}                 # GPS1 − GPS2 = 7.1 m > 2 m
+
+
+def run_with_deviations(detector: FaultDetector, cycles: int, deviations: dict) -> list[FaultEvent]:
+    events: list[FaultEvent] = []
+    for i in range(cycles):
+        events += detector.step(i * DT, agreements(), {**HEALTHY, **JUMP}, deviations)
+    return events
+
+
+def test_residual_path_names_the_sensor_far_from_the_dm() -> None:
+    events = run_with_deviations(FaultDetector(RESIDUAL_PATH), 2 * N, {"gps1": 6.9, "gps2": 0.3})
+    assert kinds(events) == ["detected", "isolated", "identified"]
+    assert all(e.t == pytest.approx((N - 1) * DT) for e in events)   # confirmed after N cycles
+    assert (events[2].branch, events[2].fault, events[2].sensor) == ("B1", "hardware", "gps1")
+    events = run_with_deviations(FaultDetector(RESIDUAL_PATH), 2 * N, {"gps1": 0.2, "gps2": 7.0})
+    assert events[2].sensor == "gps2" and events[2].branch == "B2"
+
+
+@pytest.mark.parametrize("deviations", [
+    {"gps1": 1.5, "gps2": 0.9},     # the far one is still within the 2 m threshold of the DM
+    {"gps1": 4.0, "gps2": 3.0},     # the DM cannot tell them apart (ratio < 2)
+    {"gps1": 6.9},                  # GPS2 not fresh: no verdict
+], ids=["both-near", "ambiguous", "one-missing"])
+def test_residual_path_stays_silent_when_the_dm_cannot_decide(deviations) -> None:
+    assert run_with_deviations(FaultDetector(RESIDUAL_PATH), 3 * N, deviations) == []
+
+
+def test_residual_path_is_off_in_the_thesis_config_and_fires_once() -> None:
+    assert run_with_deviations(FaultDetector(CONFIG), 3 * N, {"gps1": 6.9, "gps2": 0.3}) == []
+    events = run_with_deviations(FaultDetector(RESIDUAL_PATH), 20 * N, {"gps1": 6.9, "gps2": 0.3})
+    assert kinds(events) == ["detected", "isolated", "identified"]          # one episode
