@@ -107,3 +107,24 @@ def test_voted_position_follows_the_healthy_branch_after_recovery(glitch_flight:
     healthy = last.branch_poses["B2"]
     assert np.linalg.norm(last.pose[:2] - healthy[:2]) < 0.5
     assert glitch_flight.truth_error_m() < 1.5
+
+
+@pytest.mark.parametrize(("params", "branch", "sensor", "bound_s"), [
+    ({"SIM_FTC_RF1_OFS": -1.0}, "B1", "lidar1", 0.5),       # the thesis's lidar −1 m (1.7 s)
+    ({"SIM_FTC_RF2_OFS": -1.0}, "B2", "lidar2", 0.5),       # the same on branch 2
+    ({"SIM_GPS2_GLTCH_X": 4.5e-5, "SIM_GPS2_GLTCH_Y": 6.9e-5}, "B2", "gps2", 0.75),
+], ids=["lidar1-offset", "lidar2-offset", "gps2-jump"])
+def test_hardware_faults_on_either_branch_are_identified(params, branch, sensor, bound_s) -> None:
+    """Measured: lidar offsets identified 0.15 s after the SIM_FTC_RFn_OFS change, the GPS2
+    jump 0.51 s after SIM_GPS2_GLTCH (first jumped fix up to 0.32 s later)."""
+    flight = Flight()
+    flight.run(20.0)
+    assert flight.perception.events == []
+    start = flight.lockstep.t
+    for name, value in params.items():
+        flight.sim.params.set(name, value)
+    flight.run(4.0)
+    identified = [e for e in flight.perception.events if e.kind == "identified"]
+    assert [(e.branch, e.fault, e.sensor) for e in identified] == [(branch, "hardware", sensor)]
+    assert identified[0].t - start < bound_s
+    assert any(e.kind == "recovered" for e in flight.perception.events)
