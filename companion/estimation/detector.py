@@ -20,7 +20,10 @@ it is farther than the residual's threshold and at least twice as far as its twi
 (``deviations``, given per sensor by the caller);
 the events are the same (``detected``, ``isolated``, ``identified`` hardware) in one cycle,
 with the voter's detections of the quantities that sensor explains disarmed for the
-episode. Only sensors with an absolute reference in the DM take this path (GPS position,
+episode. The same path isolates a KF (software) fault: when the voter has detected s12 = 0
+and the redundant sensors agree, the branch whose estimate is farther than the threshold
+from them (and twice as far as the other's, ``deviations`` keyed ``"B1:horizontal"`` ...) is
+the faulty one, before the DM test. Only sensors with an absolute reference in the DM take this path (GPS position,
 lidar height, compass heading); IMU faults still go through the voter.
 
 Where Algorithm 1's nesting disagrees with the §6.5 text (it tests the residuals before the
@@ -154,6 +157,7 @@ class FaultDetector:
         self._armed = {q: True for q in QUANTITIES}
         self._dm_armed = {q: True for q in QUANTITIES}
         self._residual_armed = {kind: True for kind in _EXPLAINS}
+        self._innovation = {q: _Streak() for q in QUANTITIES}   # verdict: "B1", "B2" or None
         self.phase = Phase.MONITORING
         self._episode: str | None = None  # quantity of the undetermined detection
 
@@ -182,7 +186,7 @@ class FaultDetector:
         (gps1, lidar2, mag1, ...), its distance to the DM's prediction (m, or rad for the
         compass), for the residual path.
         """
-        self._update_conditions(t, agreements, residuals)
+        self._update_conditions(t, agreements, residuals, deviations or {})
         events: list[FaultEvent] = []
         if self.phase is Phase.MONITORING:
             if self._config.residual_detection and deviations:
@@ -243,7 +247,7 @@ class FaultDetector:
 
     def _update_conditions(
         self, t: float, agreements: Mapping[str, Agreement],
-        residuals: Mapping[str, float | Sequence[float]],
+        residuals: Mapping[str, float | Sequence[float]], deviations: Mapping[str, float],
     ) -> None:
         eps = self._config.isolation_epsilon
         for q in QUANTITIES:
@@ -258,6 +262,23 @@ class FaultDetector:
             filtered = self._filters[kind].update(t, np.atleast_1d(np.asarray(value, float)))
             above = float(np.linalg.norm(filtered)) > self._config.residual_thresholds[kind]
             self._residual[kind].update(above)
+        for q in QUANTITIES:
+            self._innovation[q].update(self._innovation_verdict(q, deviations))
+
+    def _innovation_verdict(self, quantity: str, deviations: Mapping[str, float]) -> str | None:
+        """The branch whose estimate of ``quantity`` is far from its (agreeing) redundant
+        sensors while the other's is not — the residual path's isolation of a KF fault."""
+        kind = next((k for k, qs in _EXPLAINS.items() if quantity in qs), None)
+        if kind is None or self._residual[kind].verdict is not False:
+            return None   # no absolute sensor for it, or the sensors themselves disagree
+        d = [deviations.get(f"{b}:{quantity}", math.nan) for b in BRANCHES]
+        if not all(math.isfinite(x) for x in d):
+            return None
+        far = 0 if d[0] > d[1] else 1
+        threshold = self._config.residual_thresholds[kind]
+        if d[far] <= threshold or d[far] < _DEVIATION_RATIO * d[1 - far]:
+            return None
+        return BRANCHES[far]
 
     def _detect(self, t: float, quantity: str, a: Agreement) -> list[FaultEvent]:
         """SPEC §7 step 1, then step 2 at once when the isolation is already established."""
@@ -270,16 +291,22 @@ class FaultDetector:
         return [FaultEvent(t, "detected", detail=detail), *followed]
 
     def _isolate_and_identify(self, t: float, quantity: str, a: Agreement) -> list[FaultEvent]:
-        """SPEC §7 steps 2–3; nothing while the isolation is not confirmed."""
+        """SPEC §7 steps 2–3; nothing while the isolation is not confirmed. With the residual
+        path on, agreeing sensors that one branch has left isolate it first (the DM, which
+        follows the vote, can be pulled toward a slowly drifting faulty branch)."""
+        innovation = self._innovation[quantity]
         streak = self._isolate[quantity]
-        if streak.verdict is None or streak.count < self._n:
+        if (self._config.residual_detection and innovation.verdict is not None
+                and innovation.count >= self._n):
+            branch = str(innovation.verdict)
+            detail = f"{quantity}: {branch}'s estimate left its agreeing redundant sensors"
+        elif streak.verdict is not None and streak.count >= self._n:
+            branch = str(streak.verdict)
+            detail = (f"{quantity}: s13={a.s13:.3f}, s23={a.s23:.3f}, |s13-s23| > "
+                      f"eps={self._config.isolation_epsilon}")
+        else:
             return []
-        branch = str(streak.verdict)
-        isolated = FaultEvent(
-            t, "isolated", branch=branch,
-            detail=f"{quantity}: s13={a.s13:.3f}, s23={a.s23:.3f}, |s13-s23| > "
-                   f"eps={self._config.isolation_epsilon}",
-        )
+        isolated = FaultEvent(t, "isolated", branch=branch, detail=detail)
         self.phase, self._episode = Phase.MONITORING, None
         self._disarm(self._disagree, self._armed)
         return [isolated, self._identify(t, quantity, branch)]

@@ -151,7 +151,8 @@ class Perception:
         self._voted = np.asarray(vote.pose, dtype=float)
         residuals = self._residuals(t)
         settled = self._started is not None and t - self._started >= self.settle_s
-        events = (self.detector.step(t, vote.agreements, residuals, self._deviations(t, dm_pose))
+        deviations = {**self._deviations(t, dm_pose), **self._innovations(t, poses)}
+        events = (self.detector.step(t, vote.agreements, residuals, deviations)
                   if settled else [])
         for event in list(events):
             response = self.recovery.respond(event)
@@ -208,6 +209,23 @@ class Perception:
             elif kind == "mag":
                 heading = _heading(sample.field, roll, pitch) + self.origin.declination_rad
                 out[name] = abs(wrap_pi(heading - dm_pose[5]))
+        return out
+
+    def _innovations(self, t: float, poses: Mapping[str, np.ndarray]) -> dict[str, float]:
+        """Each branch's distance, per quantity, to the mean of its fresh redundant sensors
+        (GPS horizontal and per axis, lidar height, compass heading), keyed "B1:horizontal"."""
+        out: dict[str, float] = {}
+        branches = {b: poses[b] for b in BRANCHES if b not in self._virtual}
+        if (pair := self._fresh("gps", t)) is not None:
+            mean = (self._ned(pair[0]) + self._ned(pair[1])) / 2.0
+            for b, pose in branches.items():
+                out[f"{b}:horizontal"] = float(np.linalg.norm(pose[:2] - mean[:2]))
+                out[f"{b}:x"], out[f"{b}:y"] = abs(pose[0] - mean[0]), abs(pose[1] - mean[1])
+        if (pair := self._fresh("lidar", t)) is not None:
+            for b, pose in branches.items():
+                cos_tilt = math.cos(pose[3]) * math.cos(pose[4])
+                height = (pair[0].distance_m + pair[1].distance_m) / 2.0 * cos_tilt
+                out[f"{b}:z"] = abs(pose[2] + height)
         return out
 
     def _ned(self, gps: GpsSample) -> np.ndarray:

@@ -128,3 +128,18 @@ def test_hardware_faults_on_either_branch_are_identified(params, branch, sensor,
     assert [(e.branch, e.fault, e.sensor) for e in identified] == [(branch, "hardware", sensor)]
     assert identified[0].t - start < bound_s
     assert any(e.kind == "recovered" for e in flight.perception.events)
+
+
+def test_kf1_position_covariance_fault_is_identified_as_software_on_b1() -> None:
+    """SPEC §7 software fault P_xx = P_yy = −0.01 forced on KF1 from the start (thesis: a
+    U-path, detected at 32.5 s). Hover here; measured: identified at 12.5 s (seed 4). The DM
+    alone isolated B2 — it follows the vote and drifts with the faulty branch — so the
+    agreeing GPS receivers isolate the branch that left them (detector residual path)."""
+    flight = Flight(seed=4)
+    flight.run(1.0)
+    flight.perception.force_covariance("kf1", "xx", -0.01)
+    flight.perception.force_covariance("kf1", "yy", -0.01)
+    flight.run(25.0)
+    identified = [e for e in flight.perception.events if e.kind == "identified"]
+    assert [(e.branch, e.fault, e.sensor) for e in identified][:1] == [("B1", "software", "kf1")]
+    assert identified[0].t < 20.0

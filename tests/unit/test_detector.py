@@ -236,3 +236,18 @@ def test_residual_path_is_off_in_the_thesis_config_and_fires_once() -> None:
     assert run_with_deviations(FaultDetector(CONFIG), 3 * N, {"gps1": 6.9, "gps2": 0.3}) == []
     events = run_with_deviations(FaultDetector(RESIDUAL_PATH), 20 * N, {"gps1": 6.9, "gps2": 0.3})
     assert kinds(events) == ["detected", "isolated", "identified"]          # one episode
+
+
+def test_agreeing_sensors_isolate_a_drifting_kf_before_the_dm() -> None:
+    """s12 = 0 and the DM (pulled along by the vote) sides with B1, but GPS1 and GPS2 agree
+    and B1's estimate is 4 m from them: B1's KF is the faulty one (software)."""
+    det = FaultDetector(RESIDUAL_PATH)
+    dm_blames_b2 = agreements(horizontal=Agreement(0.0, 0.9, 0.1))
+    deviations = {"B1:horizontal": 4.0, "B2:horizontal": 0.4, "gps1": 0.5, "gps2": 0.4}
+    events: list[FaultEvent] = []
+    for i in range(3 * N):
+        events += det.step(i * DT, dm_blames_b2, HEALTHY, deviations)
+    assert kinds(events) == ["detected", "isolated", "identified"]
+    assert (events[2].branch, events[2].fault, events[2].sensor) == ("B1", "software", "kf1")
+    thesis = run(FaultDetector(CONFIG), 0.0, 3 * N, dm_blames_b2)     # the DM test alone
+    assert [(e.kind, e.branch) for e in thesis][1] == ("isolated", "B2")
