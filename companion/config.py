@@ -169,6 +169,12 @@ class ConfigTable:
             raise self.error(key, f"{value!r} is not a table")
         return ConfigTable(value, self.source, f"{self._key(key)}.")
 
+    def section(self, key: str) -> "ConfigTable":
+        """A required nested table (missing or not a table: :class:`ConfigError`)."""
+        table = self.table(key)
+        assert table is not None   # table() raises for a required key instead of returning None
+        return table
+
     def tables(self, key: str) -> list["ConfigTable"]:
         """An array of tables (``[[key]]``); empty when absent."""
         value = self._get(key, [])

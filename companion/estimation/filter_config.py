@@ -70,12 +70,6 @@ class FilterConfig:
     dynamic_model: DynamicModelConfig
 
 
-def _section(table: ConfigTable, key: str) -> ConfigTable:
-    section = table.table(key)
-    assert section is not None  # required tables raise instead of returning None
-    return section
-
-
 def _positive(table: ConfigTable, key: str, hi: float) -> float:
     return table.number(key, 0.0, hi, lo_open=True)
 
@@ -139,10 +133,10 @@ def load_filter_config(path: str | Path) -> FilterConfig:
     """Read and validate a filter TOML file (keys: ``configs/perception/filters.toml``)."""
     root = load_toml(path)
     config = FilterConfig(
-        process=_read_process(_section(root, "process")),
-        measurement=_read_measurement(_section(root, "measurement")),
-        initial=_read_initial(_section(root, "initial")),
-        dynamic_model=_read_dynamic_model(_section(root, "dynamic_model")),
+        process=_read_process(root.section("process")),
+        measurement=_read_measurement(root.section("measurement")),
+        initial=_read_initial(root.section("initial")),
+        dynamic_model=_read_dynamic_model(root.section("dynamic_model")),
     )
     root.finish()
     return config

@@ -85,17 +85,10 @@ class PerceptionConfig:
     recovery: RecoveryConfig
 
 
-def _section(table: ConfigTable, key: str) -> ConfigTable:
-    """The required sub-table ``key`` (``ConfigTable.table`` returns None only if optional)."""
-    section = table.table(key)
-    assert section is not None
-    return section
-
-
 def _read_voter(table: ConfigTable) -> VoterConfig:
     thresholds: dict[str, SoftThreshold] = {}
     for name in QUANTITIES:
-        q = _section(table, name)
+        q = table.section(name)
         if name in ANGULAR_QUANTITIES:
             a = math.radians(q.number("a_deg", 0.0, 180.0, lo_open=True))
         else:
@@ -111,8 +104,8 @@ def _read_detector(table: ConfigTable) -> DetectorConfig:
     epsilon = table.number("isolation_epsilon", 0.0, 1.0, hi_open=True)
     cycles = table.integer("confirm_cycles", 1, 1000)
     residual_detection = table.boolean("residual_detection", default=False)
-    th_table = _section(table, "residual_threshold")
-    tau_table = _section(table, "residual_tau_s")
+    th_table = table.section("residual_threshold")
+    tau_table = table.section("residual_tau_s")
     thresholds: dict[str, float] = {}
     taus: dict[str, float] = {}
     for kind, unit in RESIDUAL_UNITS.items():
@@ -139,9 +132,9 @@ def load_perception_config(path: str | Path) -> PerceptionConfig:
     """Read and validate a perception TOML file (keys: ``configs/perception/thesis.toml``)."""
     root = load_toml(path)
     config = PerceptionConfig(
-        voter=_read_voter(_section(root, "voter")),
-        detector=_read_detector(_section(root, "detector")),
-        recovery=_read_recovery(_section(root, "recovery")),
+        voter=_read_voter(root.section("voter")),
+        detector=_read_detector(root.section("detector")),
+        recovery=_read_recovery(root.section("recovery")),
     )
     root.finish()
     return config

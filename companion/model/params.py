@@ -126,7 +126,7 @@ def load_vehicle(path: str | Path) -> VehicleParams:
     mass = root.number("mass_kg", 0.0, 100.0, lo_open=True)
     arm = root.number("arm_length_m", 0.0, 5.0, lo_open=True)
 
-    inertia_t = root.table("inertia")
+    inertia_t = root.section("inertia")
     inertia = (
         inertia_t.number("ixx_kg_m2", 0.0, 10.0, lo_open=True),
         inertia_t.number("iyy_kg_m2", 0.0, 10.0, lo_open=True),
@@ -134,7 +134,7 @@ def load_vehicle(path: str | Path) -> VehicleParams:
     )
     inertia_t.finish()
 
-    rotor_t = root.table("rotor")
+    rotor_t = root.section("rotor")
     rotor = _load_rotor(rotor_t)
     rotor_inertia = rotor_t.number("inertia_kg_m2", 0.0, 1e-2)
     motor_tau = rotor_t.number("time_constant_s", 0.0, 1.0)
@@ -149,7 +149,7 @@ def load_vehicle(path: str | Path) -> VehicleParams:
         shape = coax_t.number("shape_factor", 0.0, 2.0, lo_open=True)
         coax_t.finish()
 
-    aero_t = root.table("aero")
+    aero_t = root.section("aero")
     wind_coeff = aero_t.number("wind_force_coefficient", 0.0, 2.0)
     area = aero_t.vector("effective_area_m2", 3, 0.0, 5.0)
     aero_t.finish()

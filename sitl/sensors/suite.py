@@ -75,8 +75,7 @@ def _instances(root: ConfigTable, kind: str, required: tuple[str, ...],
 
 
 def _single(root: ConfigTable, kind: str, read: Callable[[ConfigTable], _Config]) -> _Config:
-    table = root.table(kind)
-    assert table is not None
+    table = root.section(kind)
     config = read(table)
     table.finish()
     return config

@@ -73,14 +73,11 @@ class GainsSection:
 def gains_section(vehicle: str, section: str, path: str | Path | None = None) -> GainsSection:
     """Section ``section`` of vehicle ``vehicle`` from the gains file (default :func:`gains_path`)."""
     root = load_toml(gains_path() if path is None else path)
-    defaults = root.table("defaults")
-    vehicles = root.table("vehicles")
-    assert defaults is not None and vehicles is not None
+    defaults = root.section("defaults")
+    vehicles = root.section("vehicles")
     if not vehicles.has(vehicle):
         raise vehicles.error(vehicle, "no such vehicle in the gains file")
-    vehicle_table = vehicles.table(vehicle)
-    assert vehicle_table is not None
-    section_defaults = defaults.table(section)
-    assert section_defaults is not None
+    vehicle_table = vehicles.section(vehicle)
+    section_defaults = defaults.section(section)
     override = vehicle_table.table(section, optional=True)
     return GainsSection(section_defaults, override)

@@ -118,12 +118,10 @@ def _read_param(table: ConfigTable, name: str) -> ParamInfo:
 
 def read_param_table(root: ConfigTable) -> list[ParamInfo]:
     """The ordered parameter declarations of a defaults file (see its header for the layout)."""
-    params = root.table("params")
-    assert params is not None
+    params = root.section("params")
     infos: list[ParamInfo] = []
     for pattern in list(params.keys()):
-        table = params.table(pattern)
-        assert table is not None
+        table = params.section(pattern)
         names = [pattern]
         if "{n}" in pattern:
             instances = table.vector("instances", None, 1, 9)
