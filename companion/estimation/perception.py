@@ -85,6 +85,7 @@ class Perception:
         self.recovery = Recovery(config.recovery)
         self.period_s = 1.0 / cycle_hz
         self.events: list[FaultEvent] = []
+        self.rejected = 0                             # samples with non-finite fields, dropped
         self._route = {(b, kind): i for i, b in enumerate(BRANCHES) for kind in _KINDS.values()}
         self._virtual: dict[str, str] = {}          # faulty branch → healthy branch (Sol3)
         self._active = {"B1": True, "B2": True, "DM": True}
@@ -115,6 +116,9 @@ class Perception:
         return outputs
 
     def _take(self, sample: Sample) -> None:
+        if not _finite(sample):
+            self.rejected += 1   # the link rejects these; a pipeline fed otherwise is guarded too
+            return
         if isinstance(sample, MotorPwmSample):
             self._pwm = sample.pwm_us
             return
@@ -246,6 +250,14 @@ class Perception:
             self.filters[action.branch] = self._backups.pop(action.branch)
         elif isinstance(action, ResetDynamicModel):
             self.dm.reset(action.pose(self.filters["B1"].pose(), self.filters["B2"].pose()))
+
+
+def _finite(sample: Sample) -> bool:
+    """Every number of ``sample`` (nested tuples included) is finite; NaN HDOP is allowed
+    (GPS_RAW_INT's "unknown")."""
+    values = [v for name, v in ((f, getattr(sample, f)) for f in sample.__slots__) if name != "hdop"]
+    flat = [x for v in values for x in (v if isinstance(v, tuple) else (v,))]
+    return all(math.isfinite(x) for x in flat)
 
 
 def _heading(field_body: Sequence[float], roll: float, pitch: float) -> float:
