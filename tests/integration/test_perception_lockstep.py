@@ -13,6 +13,8 @@ from companion.estimation.branch_filter import GeoOrigin
 from companion.estimation.filter_config import load_named_filter_config
 from companion.estimation.perception import Perception
 from companion.estimation.perception_config import load_named_perception_config
+from companion.faults import Fault, FaultSchedule
+from companion.faults.reception import ReceptionFaults
 from companion.link import ArduPilotLink
 from companion.model.params import load_named_vehicle
 from companion.samples import GpsSample
@@ -38,6 +40,7 @@ class Flight:
         self.link.request_streams(STREAMS)
         self.outputs = []
         self.perception: Perception | None = None
+        self.reception: ReceptionFaults | None = None   # companion-side faults, if any
         self._vehicle = vehicle
         self.run(1.0)
         copter = self.sim.copter
@@ -47,6 +50,8 @@ class Flight:
         for _ in range(round(seconds / self.sim.world.dt)):
             self.lockstep.step()
             samples = self.link.poll(self.lockstep.t)
+            if self.reception is not None:
+                samples = [f for s in samples if (f := self.reception.apply(s)) is not None]
             if self.perception is None:
                 self._start(samples)
             if self.perception is not None:
@@ -143,3 +148,21 @@ def test_kf1_position_covariance_fault_is_identified_as_software_on_b1() -> None
     identified = [e for e in flight.perception.events if e.kind == "identified"]
     assert [(e.branch, e.fault, e.sensor) for e in identified][:1] == [("B1", "software", "kf1")]
     assert identified[0].t < 20.0
+
+
+def test_gps1_offset_injected_at_reception_as_the_thesis_did() -> None:
+    """The thesis injected its GPS1 +5 m fault at the companion's reception (SPEC §8); the same
+    fault object, applied by companion/faults/reception.py, is identified like the
+    vehicle-side glitch. Fault times are the samples' (the autopilot's clock)."""
+    flight = Flight()
+    flight.run(20.0)
+    origin = flight.link.origin
+    start = flight.sim.world.t
+    flight.reception = ReceptionFaults(
+        FaultSchedule([Fault("gps1", "offset", (5.0, 5.0, 0.0), start=start, end=start + 8.8)],
+                      np.random.default_rng(0)),
+        (origin.lat_deg, origin.lon_deg, origin.alt_m))
+    flight.run(4.0)
+    identified = [e for e in flight.perception.events if e.kind == "identified"]
+    assert [(e.branch, e.fault, e.sensor) for e in identified] == [("B1", "hardware", "gps1")]
+    assert identified[0].t - start < 0.75
