@@ -144,6 +144,22 @@ class ConfigTable:
             for i, v in enumerate(value)
         )
 
+    def vectors(self, key: str, lengths: Sequence[int], lo: float | None = None,
+                hi: float | None = None) -> list[tuple[float, ...]]:
+        """A non-empty list of lists of finite numbers in [lo, hi], each of one of ``lengths``
+        entries (e.g. waypoints given as [north, east] or [north, east, down])."""
+        value = self._get(key, _MISSING)
+        shape = " or ".join(str(n) for n in lengths)
+        if not isinstance(value, list) or not value:
+            raise self.error(key, f"{value!r} is not a non-empty list of lists of {shape} numbers")
+        out = []
+        for i, item in enumerate(value):
+            if not isinstance(item, list) or len(item) not in lengths:
+                raise self.error(f"{key}[{i}]", f"{item!r} is not a list of {shape} numbers")
+            out.append(tuple(self._check_number(f"{key}[{i}][{j}]", v, lo, hi, False, False,
+                                                False) for j, v in enumerate(item)))
+        return out
+
     def string(self, key: str, choices: Sequence[str] | None = None, *,
                default: Any = _MISSING) -> str:
         """A string, one of ``choices`` when given."""

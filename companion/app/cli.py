@@ -86,6 +86,40 @@ def _sitl(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _scenario(args: argparse.Namespace) -> int:
+    from companion.app.scenario import load_scenario
+    from sitl.scenario_run import run_scenario
+
+    scenario = load_scenario(args.file)
+    result = run_scenario(scenario, args.out, args.seed)
+    metrics = result.summary["metrics"]
+    print(f"ftc scenario: {scenario.name} (seed {result.summary['seed']}): "
+          f"{len(result.summary['events'])} events, detection latency "
+          f"{metrics['detection_latency_s']} s, false alarms {metrics['false_alarms']}, "
+          f"voted position RMS {metrics['voter_error_rms_m']} m")
+    for check in result.checks:
+        print(f"  [{'pass' if check['passed'] else 'FAIL'}] {check['check']}: {check['detail']}")
+    print(f"ftc scenario: wrote {result.run_dir}")
+    return EXIT_OK if result.passed else EXIT_CHECKS_FAILED
+
+
+def _reproduce(args: argparse.Namespace) -> int:
+    from sitl.reproduce_perception import SCENARIOS, reproduce_perception
+
+    done = []
+
+    def progress(what: str) -> None:
+        done.append(what)
+        print(f"ftc reproduce perception: [{len(done)}/{2 * len(SCENARIOS)}] {what}", flush=True)
+
+    tables = reproduce_perception(args.out, args.seed, progress)
+    failed = [f"{name}/{conf}" for name in SCENARIOS for conf, row in tables[name].items()
+              if conf == "default" and not row["checks_passed"]]
+    print(f"ftc reproduce perception: wrote {args.out / 'tables.md'}"
+          + (f"; checks failed: {', '.join(failed)}" if failed else ""))
+    return EXIT_CHECKS_FAILED if failed else EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="ftc",
@@ -130,6 +164,28 @@ def build_parser() -> argparse.ArgumentParser:
                         help="vehicle model of the dynamic-model branch and motor order "
                              "(default tarot650; modulo_x8 for OctaQuad logs)")
     replay.set_defaults(handler=_replay)
+
+    scenario = commands.add_parser(
+        "scenario", help="fly one scenario in lockstep (simulator + companion, simulated time)",
+        description="Fly a scenario file (configs/scenarios/README.md) in lockstep: the simulated "
+                    "ArduCopter and the companion in one process, exchanging real MAVLink bytes "
+                    "in simulated time. Writes the run directory (flight.tlog, timeseries.csv, "
+                    "events.jsonl, summary.json). Exit 1 when the scenario's own checks fail.")
+    scenario.add_argument("file", metavar="FILE", help="scenario file, or a name in configs/scenarios/")
+    scenario.add_argument("--out", type=Path, required=True, metavar="DIR", help="run directory to write")
+    scenario.add_argument("--seed", type=int, default=None,
+                          help="world seed (default: the scenario's `seed`, else 1)")
+    scenario.set_defaults(handler=_scenario)
+
+    reproduce = commands.add_parser(
+        "reproduce", help="re-run the thesis's experiments and write tables and plots",
+        description="Re-run a group of the thesis's experiments (SPEC §8) in lockstep and write "
+                    "tables.md / tables.json with the thesis's values beside ours, and the plots.")
+    reproduce.add_argument("what", choices=("perception",),
+                           help="which experiments (perception: the four of thesis ch6)")
+    reproduce.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
+    reproduce.add_argument("--seed", type=int, default=1, help="world seed (default 1)")
+    reproduce.set_defaults(handler=_reproduce)
 
     bench = commands.add_parser("bench", help="measure the speed of a component")
     which = bench.add_subparsers(dest="bench", metavar="WHAT", required=True)

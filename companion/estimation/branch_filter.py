@@ -230,6 +230,25 @@ class BranchFilter:
         """A copy of the 3×3 NED position covariance block, m²."""
         return self._ekf.P[POSITION, POSITION].copy()
 
+    def covariance_defect(self) -> str | None:
+        """Why P is not a valid covariance (non-finite, asymmetric, a negative variance, not
+        positive semi-definite), or None when it is one. A tolerance of 1e-9 relative to the
+        largest variance absorbs rounding."""
+        P = self._ekf.P
+        if not np.isfinite(P).all():
+            return "non-finite covariance"
+        scale = max(float(np.max(np.abs(np.diag(P)))), 1e-12)
+        if np.max(np.abs(P - P.T)) > 1e-9 * scale:
+            return "asymmetric covariance"
+        diagonal = np.diag(P)
+        worst = int(np.argmin(diagonal))
+        if diagonal[worst] < -1e-9 * scale:
+            return f"negative variance P[{worst},{worst}] = {diagonal[worst]:.3g}"
+        lowest = float(np.linalg.eigvalsh(P)[0])
+        if lowest < -1e-9 * scale:
+            return f"covariance not positive semi-definite (eigenvalue {lowest:.3g})"
+        return None
+
     def rejected_counts(self) -> dict[str, int]:
         """Samples and updates rejected so far, by kind (:data:`REJECTION_KINDS`)."""
         return dict(self._rejected)

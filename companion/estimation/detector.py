@@ -26,6 +26,21 @@ from them (and twice as far as the other's, ``deviations`` keyed ``"B1:horizonta
 the faulty one, before the DM test. Only sensors with an absolute reference in the DM take this path (GPS position,
 lidar height, compass heading); IMU faults still go through the voter.
 
+Integrity path (beyond the thesis, ``covariance_check``): the caller passes, per branch, why its
+KF's covariance is not a valid covariance (or None). A defect that holds ``confirm_cycles`` is a
+software fault of that KF — ``detected``, ``isolated``, ``identified`` software in one cycle —
+without waiting for the estimate to drift away (a lidar keeps the altitude right under a
+corrupted P_zz, so the voter may never see it). One episode per branch until the defect clears.
+
+Frozen path (beyond the thesis, ``frozen_after_s``): the caller passes, per sensor (``lidar1``,
+``gyro2``, ``accel1`` ...), how long its readings have been bit-identical; beyond the kind's
+limit the sensor is stuck, provided its twin's readings spread meanwhile by at least
+``frozen_twin_span`` (a reading that repeats while its twin shows only jitter is a quiet vehicle
+— ArduPilot SITL's IMUs on the ground are noise-free to the LSB — not a stuck sensor) —
+``detected``, ``isolated`` to its branch, ``identified`` hardware
+(``lidar1``, or ``imu1`` for its gyro/accelerometer) in one cycle. One episode per sensor until
+its readings change again.
+
 Where Algorithm 1's nesting disagrees with the §6.5 text (it tests the residuals before the
 branch, repeats the ε test, and its final ``else`` is attached to the residual tests), the
 text's order is followed: detect, then isolate, then diagnose.
@@ -158,6 +173,12 @@ class FaultDetector:
         self._dm_armed = {q: True for q in QUANTITIES}
         self._residual_armed = {kind: True for kind in _EXPLAINS}
         self._innovation = {q: _Streak() for q in QUANTITIES}   # verdict: "B1", "B2" or None
+        self._defect = {b: _Streak() for b in BRANCHES}          # verdict: P has a defect
+        self._defect_armed = {b: True for b in BRANCHES}
+        self._frozen_armed: dict[str, bool] = {}
+        #: sensors already identified as faulty by the residual or frozen path: a known fault
+        #: is not reported again (its branch has been recovered)
+        self.condemned: set[str] = set()
         self.phase = Phase.MONITORING
         self._episode: str | None = None  # quantity of the undetermined detection
 
@@ -175,6 +196,8 @@ class FaultDetector:
         agreements: Mapping[str, Agreement],
         residuals: Mapping[str, float | Sequence[float]],
         deviations: Mapping[str, float] | None = None,
+        defects: Mapping[str, str | None] | None = None,
+        frozen_s: Mapping[str, tuple[float, float]] | None = None,
     ) -> list[FaultEvent]:
         """Advance one cycle at time ``t`` (s) and return the events of this cycle.
 
@@ -184,11 +207,19 @@ class FaultDetector:
         low-pass averages noise out; its norm is compared with the threshold. A kind absent
         this cycle keeps its previous value and verdict. ``deviations``: per sensor name
         (gps1, lidar2, mag1, ...), its distance to the DM's prediction (m, or rad for the
-        compass), for the residual path.
+        compass), for the residual path. ``defects``: per branch, the KF covariance's defect or
+        None, for the integrity path. ``frozen_s``: per sensor (kind + instance number, e.g.
+        ``lidar1``, ``gyro2``), seconds its readings have been identical and the spread of its twin's
+        readings meanwhile (SI), for the frozen path.
         """
         self._update_conditions(t, agreements, residuals, deviations or {})
-        events: list[FaultEvent] = []
-        if self.phase is Phase.MONITORING:
+        events = (self._integrity_path(t, defects)
+                  if self._config.covariance_check and defects else [])
+        if self._config.frozen_after_s and frozen_s:
+            events = events or self._frozen_path(t, frozen_s)
+        if events:
+            pass   # a KF reported its own defect: that is this cycle's episode
+        elif self.phase is Phase.MONITORING:
             if self._config.residual_detection and deviations:
                 events = self._residual_path(t, deviations)
             events = events or self._monitor(t, agreements)
@@ -229,6 +260,9 @@ class FaultDetector:
             if d[far] <= threshold or d[far] < _DEVIATION_RATIO * d[1 - far]:
                 continue   # the DM cannot tell them apart (yet), or both are near it
             self._residual_armed[kind] = False
+            if names[far] in self.condemned:
+                continue   # already identified and recovered
+            self.condemned.add(names[far])
             for q in quantities:
                 self._armed[q] = False   # the voter's view of the same fault: one episode
             residual = self.filtered_residuals[kind]
@@ -243,6 +277,58 @@ class FaultDetector:
                 FaultEvent(t, "identified", branch=branch, fault="hardware", sensor=names[far],
                            detail=f"residual {kind} {residual:.3g} {unit}"),
             ]
+        return []
+
+    def _frozen_path(self, t: float,
+                     frozen_s: Mapping[str, tuple[float, float]]) -> list[FaultEvent]:
+        """A sensor whose readings have not changed for longer than its kind's limit while
+        its twin's spread by at least the kind's ``frozen_twin_span``."""
+        limits = self._config.frozen_after_s
+        spans = self._config.frozen_twin_span
+        found = []
+        for name, (seconds, twin_span) in frozen_s.items():
+            kind, index = name[:-1], int(name[-1]) - 1
+            limit = limits.get(kind)
+            if limit is None:
+                continue
+            if seconds < limit or twin_span < spans[kind]:
+                self._frozen_armed[name] = True
+            elif self._frozen_armed.get(name, True):
+                found.append((seconds / limit, name, kind, index))
+        if not found:
+            return []
+        _, name, kind, index = max(found)
+        self._frozen_armed[name] = False
+        sensor = SENSOR_NAMES[kind][index]
+        if sensor in self.condemned:
+            return []
+        self.condemned.add(sensor)
+        branch = BRANCHES[index]
+        seconds, twin_span = frozen_s[name]
+        held = (f"{name} reading unchanged for {seconds:.2f} s (limit {limits[kind]:g} s) while "
+                f"its twin's spread {twin_span:.3g}")
+        return [FaultEvent(t, "detected", detail=held),
+                FaultEvent(t, "isolated", branch=branch, detail=held),
+                FaultEvent(t, "identified", branch=branch, fault="hardware", sensor=sensor,
+                           detail=f"{name} stuck: {held}")]
+
+    def _integrity_path(self, t: float, defects: Mapping[str, str | None]) -> list[FaultEvent]:
+        """A KF whose covariance stays invalid for confirm_cycles: its software fault."""
+        for branch in BRANCHES:
+            defect = defects.get(branch)
+            streak = self._defect[branch]
+            streak.update(defect is not None)
+            if defect is None:
+                self._defect_armed[branch] = self._defect_armed[branch] or streak.count >= self._n
+                continue
+            if not self._defect_armed[branch] or streak.count < self._n:
+                continue
+            self._defect_armed[branch] = False
+            sensor = FILTERS[BRANCHES.index(branch)]
+            return [FaultEvent(t, "detected", detail=f"{sensor}: {defect} for {self._n} cycles"),
+                    FaultEvent(t, "isolated", branch=branch, detail=f"{sensor}: {defect}"),
+                    FaultEvent(t, "identified", branch=branch, fault="software", sensor=sensor,
+                               detail=f"{sensor} covariance integrity: {defect}")]
         return []
 
     def _update_conditions(

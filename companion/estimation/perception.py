@@ -72,6 +72,9 @@ class Perception:
         if not cycle_hz > 0 or not settle_s >= 0:
             raise ValueError(f"cycle_hz {cycle_hz} must be > 0 and settle_s {settle_s} ≥ 0")
         self.settle_s = settle_s
+        #: whether the detector runs (after ``settle_s``); the flight loop keeps it off on the
+        #: ground, where the rangefinders are below their minimum range
+        self.monitoring = True
         self._started: float | None = None
         self.origin = origin
         self._filter_config = filters
@@ -90,6 +93,7 @@ class Perception:
         self._virtual: dict[str, str] = {}          # faulty branch → healthy branch (Sol3)
         self._active = {"B1": True, "B2": True, "DM": True}
         self._latest: dict[tuple[str, int], Sample] = {}
+        self._readings: dict[str, _Frozen] = {}
         self._pwm = None if pwm_us is None else tuple(pwm_us)
         self._voted = self._pose0.copy()
         self._next_cycle: float | None = None
@@ -126,6 +130,7 @@ class Perception:
         if kind is None:
             return
         self._latest[(kind, sample.instance)] = sample
+        self._track_frozen(sample)
         branches = [b for b in BRANCHES if self._route[(b, kind)] == sample.instance]
         for branch in branches:
             self._feed(self.filters[branch], kind, sample)
@@ -154,9 +159,13 @@ class Perception:
                                            (self._active["B1"], self._active["B2"], True)))
         self._voted = np.asarray(vote.pose, dtype=float)
         residuals = self._residuals(t)
-        settled = self._started is not None and t - self._started >= self.settle_s
+        settled = (self.monitoring and self._started is not None
+                   and t - self._started >= self.settle_s)
         deviations = {**self._deviations(t, dm_pose), **self._innovations(t, poses)}
-        events = (self.detector.step(t, vote.agreements, residuals, deviations)
+        defects = {b: self.filters[b].covariance_defect() for b in BRANCHES
+                   if b not in self._virtual and self._active[b]}
+        events = (self.detector.step(t, vote.agreements, residuals, deviations, defects,
+                                     self._frozen_durations())
                   if settled else [])
         for event in list(events):
             response = self.recovery.respond(event)
@@ -168,6 +177,50 @@ class Perception:
         return PerceptionOutput(t, self._voted.copy(), poses, vote.agreements,
                                 {k: float(np.linalg.norm(v)) for k, v in residuals.items()},
                                 vote.alarm, events)
+
+    def velocity_ned(self) -> np.ndarray:
+        """Mean NED velocity (m/s) of the Kalman branches still trusted (active, not replaced
+        by a virtual branch); the voter votes poses only, the controllers need a velocity."""
+        trusted = self.trusted_branches or BRANCHES
+        return np.mean([self.filters[b].velocity() for b in trusted], axis=0)
+
+    @property
+    def voted_pose(self) -> np.ndarray:
+        """The latest voted [x, y, z, φ, θ, ψ] (m, rad; NED)."""
+        return self._voted.copy()
+
+    @property
+    def trusted_branches(self) -> tuple[str, ...]:
+        """The Kalman branches neither dropped nor replaced by a virtual branch."""
+        return tuple(b for b in BRANCHES if self._active[b] and b not in self._virtual)
+
+    def _track_frozen(self, sample: Sample) -> None:
+        """Note when each checked reading last changed (frozen path of the detector)."""
+        if isinstance(sample, ImuSample):
+            readings = (("gyro", sample.gyro), ("accel", sample.accel))
+        elif isinstance(sample, RangeSample) and sample.min_m < sample.distance_m < sample.max_m:
+            readings = (("lidar", sample.distance_m),)
+        else:
+            return
+        for kind, value in readings:
+            key = f"{kind}{sample.instance + 1}"
+            current = np.atleast_1d(np.asarray(value, dtype=float))
+            previous = self._readings.get(key)
+            if previous is None or not np.array_equal(previous.value, current):
+                self._readings[key] = _Frozen(current, sample.t, sample.t)
+            else:
+                previous.last = sample.t
+            twin = self._readings.get(f"{kind}{2 - sample.instance}")
+            if twin is not None and twin.last > twin.since:   # the twin is repeating itself
+                twin.lo = current if twin.lo is None else np.minimum(twin.lo, current)
+                twin.hi = current if twin.hi is None else np.maximum(twin.hi, current)
+
+    def _frozen_durations(self) -> dict[str, tuple[float, float]]:
+        """Per checked sensor: seconds between its first and latest identical readings, and
+        how much its twin's readings spread meanwhile (norm of max − min, SI)."""
+        return {key: (r.last - r.since,
+                      0.0 if r.lo is None else float(np.linalg.norm(r.hi - r.lo)))
+                for key, r in self._readings.items()}
 
     def dm_idle_pwm(self) -> tuple[float, ...]:
         """Motor PWM before any SERVO_OUTPUT_RAW arrived: motors stopped."""
@@ -250,6 +303,18 @@ class Perception:
             self.filters[action.branch] = self._backups.pop(action.branch)
         elif isinstance(action, ResetDynamicModel):
             self.dm.reset(action.pose(self.filters["B1"].pose(), self.filters["B2"].pose()))
+
+
+@dataclass
+class _Frozen:
+    """A checked sensor's latest reading, since when it has been identical, when it was last
+    seen, and the spread of its twin's readings over that time (None until the twin reports)."""
+
+    value: np.ndarray
+    since: float
+    last: float
+    lo: np.ndarray | None = None
+    hi: np.ndarray | None = None
 
 
 def _finite(sample: Sample) -> bool:

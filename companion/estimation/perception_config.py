@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
 
@@ -26,6 +26,9 @@ QUANTITIES = ("x", "y", "z", "roll", "pitch", "yaw", "horizontal")
 #: Residual kinds between the redundant sensors of B1 and B2 (Table 6.3) and the TOML unit
 #: suffix of their threshold; ``mag`` and ``gyro`` are converted from degrees.
 RESIDUAL_UNITS = {"gps": "m", "mag": "deg", "lidar": "m", "accel": "m_s2", "gyro": "deg_s"}
+
+#: sensor kinds whose readings are checked for freezing (noisy enough never to repeat exactly)
+FROZEN_KINDS = ("lidar", "gyro", "accel")
 
 HARDWARE_RECOVERIES = ("sol1", "sol2", "sol3")
 SOFTWARE_RECOVERIES = ("sol1", "sol2", "sol2_virtual", "sol3")
@@ -68,6 +71,13 @@ class DetectorConfig:
     residual_thresholds: Mapping[str, float]
     residual_tau_s: Mapping[str, float]
     residual_detection: bool = False   # beyond the thesis: see detector.py "residual path"
+    covariance_check: bool = False     # beyond the thesis: see detector.py "integrity path"
+    #: beyond the thesis (detector.py "frozen path"): per FROZEN_KINDS, seconds of bit-identical
+    #: readings after which the sensor is declared stuck; absent = not checked
+    frozen_after_s: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
+    #: per FROZEN_KINDS, the least spread of the twin's readings (m, rad/s, m/s²) over the frozen
+    #: time that makes it a stuck sensor rather than a quiet vehicle
+    frozen_twin_span: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
 
 
 @dataclass(frozen=True)
@@ -104,6 +114,7 @@ def _read_detector(table: ConfigTable) -> DetectorConfig:
     epsilon = table.number("isolation_epsilon", 0.0, 1.0, hi_open=True)
     cycles = table.integer("confirm_cycles", 1, 1000)
     residual_detection = table.boolean("residual_detection", default=False)
+    covariance_check = table.boolean("covariance_check", default=False)
     th_table = table.section("residual_threshold")
     tau_table = table.section("residual_tau_s")
     thresholds: dict[str, float] = {}
@@ -114,9 +125,21 @@ def _read_detector(table: ConfigTable) -> DetectorConfig:
         taus[kind] = tau_table.number(kind, 0.0, 60.0)
     th_table.finish()
     tau_table.finish()
+    frozen_table = table.table("frozen_after_s", optional=True)
+    frozen: dict[str, float] = {}
+    spans: dict[str, float] = {}
+    if frozen_table is not None:
+        span_table = table.section("frozen_twin_span")
+        for kind in FROZEN_KINDS:
+            if frozen_table.has(kind):
+                frozen[kind] = frozen_table.number(kind, 0.0, 60.0, lo_open=True)
+                spans[kind] = span_table.number(kind, 0.0, 100.0)
+        frozen_table.finish()
+        span_table.finish()
     table.finish()
     return DetectorConfig(epsilon, cycles, MappingProxyType(thresholds), MappingProxyType(taus),
-                          residual_detection)
+                          residual_detection, covariance_check, MappingProxyType(frozen),
+                          MappingProxyType(spans))
 
 
 def _read_recovery(table: ConfigTable) -> RecoveryConfig:

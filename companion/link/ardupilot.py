@@ -24,6 +24,8 @@ Decisions:
   incoming ones are accepted only with a valid signature (RADIO_STATUS excepted, as ArduPilot
   does) unless ``strict_signing=False``, which also accepts unsigned telemetry. Rejected frames
   are counted in :attr:`LinkStats.bad_frames`.
+* Commands (:mod:`.commands`) go out with :meth:`ArduPilotLink.send_command`; a ``recorder``
+  sees every message in and out with the caller's clock (the run's ``flight.tlog``).
 * Samples: decoded by :mod:`.decode`, passed on only when :mod:`.validate` accepts them;
   the watchdog's events collect in :attr:`ArduPilotLink.events`. Streams are watched from
   their first accepted sample; their period is the requested rate's.
@@ -36,10 +38,12 @@ import re
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
+from collections.abc import Callable
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from companion.link.commands import Command, encode
 from companion.link.decode import Decoder, GeodeticOrigin, origin_from
 from companion.link.transport import Transport, open_transport
 from companion.link.validate import Limits, StreamValidators, Watchdog, WatchdogEvent, stream_name
@@ -149,7 +153,8 @@ class ArduPilotLink:
                  signing_key: bytes | None = None, signing_time: int = 0,
                  strict_signing: bool = True, limits: Limits | None = None,
                  watchdog_timeout_s: float = 0.5, ack_timeout_s: float = 1.0,
-                 max_retries: int = 3, heartbeat_period_s: float = 1.0) -> None:
+                 max_retries: int = 3, heartbeat_period_s: float = 1.0,
+                 recorder: Callable[[float, bytes], None] | None = None) -> None:
         self.transport = transport if isinstance(transport, Transport) else open_transport(
             transport)
         self.target_system = target_system
@@ -172,12 +177,15 @@ class ArduPilotLink:
         self._period_s: dict[str, float] = {}     # message name → requested interval
         self._next_heartbeat_s: float | None = None
         self._next_origin_request_s = 0.0
+        self._now_s = 0.0
+        self.recorder = recorder    # called with (now_s, bytes) for every message in and out
         if signing_key is not None:
             self._enable_signing(signing_key, signing_time)
 
     # --- the caller's API ---------------------------------------------------------------------
     def poll(self, now_s: float) -> list[Sample]:
         """Read what arrived, keep the session going; returns the accepted samples in order."""
+        self._now_s = now_s
         accepted: list[Sample] = []
         for msg in self._receive():
             accepted.extend(self._handle(msg, now_s))
@@ -212,8 +220,16 @@ class ArduPilotLink:
 
     def send(self, msg: Any) -> None:
         """Encode (and sign, with a key) a pymavlink message and write it."""
-        self.transport.write(msg.pack(self._mav))
+        data = msg.pack(self._mav)
+        self.transport.write(data)
         self.stats.sent += 1
+        if self.recorder is not None:
+            self.recorder(self._now_s, bytes(data))
+
+    def send_command(self, command: Command) -> None:
+        """Encode and send a companion command (:mod:`.commands`) to the autopilot."""
+        self.send(encode(command, self.target_system, self.target_component,
+                         int(self._now_s * 1000.0) & 0xFFFFFFFF))
 
     def command_long(self, command: int, *params: float) -> None:
         """COMMAND_LONG ``command`` to the autopilot (missing params 0)."""
@@ -246,6 +262,9 @@ class ArduPilotLink:
         good = [m for m in messages if m.get_srcSystem() == self.target_system]
         self.stats.ignored += len(messages) - len(good)
         self.stats.messages += len(good)
+        if self.recorder is not None:
+            for msg in messages:
+                self.recorder(self._now_s, bytes(msg.get_msgbuf()))
         return good
 
     def _handle(self, msg: Any, now_s: float) -> list[Sample]:

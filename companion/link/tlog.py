@@ -1,5 +1,6 @@
-"""Reading recorded MAVLink (``.tlog``: pymavlink's 8-byte µs timestamp before each packet) for
-replay, through the same link path as live data.
+"""Recording and reading MAVLink logs (``.tlog``: pymavlink's 8-byte µs timestamp before each packet) for
+replay, through the same link path as live data; :class:`TlogWriter` records a run's
+``flight.tlog`` (flushed every message, so a crash keeps everything before it).
 
 :class:`TlogReplay` is a :class:`~companion.link.transport.Transport` over a log: each
 :meth:`TlogReplay.advance` makes the next message's bytes readable and returns its log time
@@ -86,3 +87,26 @@ class TlogReplay:
 
     def close(self) -> None:
         self._log.close()
+
+
+class TlogWriter:
+    """Append messages to a ``.tlog``: 8-byte big-endian µs timestamp, then the packet.
+
+    ``epoch_unix_s`` is the UNIX time of the caller's clock zero (live: the start time; a
+    lockstep run: a fixed epoch, so the log is reproducible). Use as the ``recorder`` of
+    :class:`~companion.link.ArduPilotLink`.
+    """
+
+    def __init__(self, path: str | Path, epoch_unix_s: float) -> None:
+        self._file = Path(path).open("wb")
+        self.epoch_unix_s = epoch_unix_s
+        self.messages = 0
+
+    def __call__(self, t: float, data: bytes) -> None:
+        stamp = int(round((self.epoch_unix_s + t) * 1e6))
+        self._file.write(stamp.to_bytes(8, "big") + data)
+        self._file.flush()
+        self.messages += 1
+
+    def close(self) -> None:
+        self._file.close()

@@ -1,0 +1,294 @@
+"""The companion's core: ``Companion.step(samples, t, autopilot) -> commands`` (DESIGN.md).
+
+This module owns the flight sequence and what happens each step, on the caller's clock
+(simulated time in lockstep, a monotonic clock live; never the wall clock):
+
+1. **wait** for the autopilot's HEARTBEAT, the NED origin, a GPS1 fix and a compass sample,
+   then start :class:`~companion.estimation.perception.Perception` and let it settle;
+2. **GUIDED, arm, take off** (SetMode / Arm / Takeoff, re-sent each ``retry_s`` until the
+   HEARTBEAT shows them, as a GCS does); climb to the scenario's altitude and settle;
+3. **mission**: scenario time τ = t − t0 starts; the trajectory gives the reference; the
+   scenario's controller flies it — ``ardupilot``: position targets for ArduCopter's own
+   position controller; ``obs_sta``, ``sta``, ``adaptive_sta``, ``pid``: our laws on the voted
+   state, their output shaped by :class:`~companion.control.limits.SetpointLimits` and sent as
+   attitude + normalised thrust; setpoints go out at ``setpoint_hz``;
+4. **land** (mode LAND) when τ reaches the scenario's duration.
+
+Fault detection runs from the end of the climb (SETTLE) on: on the ground the rangefinders are
+below their minimum range and both branches' altitudes rest on GPS alone, whose vertical
+errors (≈ 1 m) make the two KFs disagree by more than the voter's 2a = 1 m — not a fault of
+either. The vote runs from the start.
+
+Faults: the scenario's companion-side faults act from τ = their start — sensor faults on the
+received samples (:class:`~companion.faults.reception.ReceptionFaults`), covariance faults
+forced on KF1/KF2. Safety: if the autopilot's HEARTBEAT is older than ``link_timeout_s`` the
+core sends nothing more and records ``link_lost`` (the vehicle's own failsafe takes over); if
+perception loses every trusted Kalman branch or its vote stays in alarm for
+``unusable_after_s``, it stops sending setpoints, commands the ``fallback_mode`` and records
+``fallback``. Every event is a ``summary.json`` event (DESIGN.md "Contracts"), stamped with
+the run time ``t`` (the scenario's τ = 0 is :attr:`Companion.t0`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from enum import Enum
+
+import numpy as np
+
+from companion.app.scenario import Scenario
+from companion.control.reference import Reference
+from companion.estimation.branch_filter import GeoOrigin
+from companion.estimation.filter_config import load_named_filter_config
+from companion.estimation.perception import Perception, PerceptionOutput
+from companion.estimation.perception_config import load_named_perception_config
+from companion.faults import FaultSchedule
+from companion.faults.reception import ReceptionFaults
+from companion.link.ardupilot import AutopilotState
+from companion.link.commands import (
+    COPTER_MODES, Arm, Command, PositionTarget, SetMode, Takeoff,
+)
+from companion.link.decode import GeodeticOrigin
+from companion.model.params import VehicleParams
+from companion.samples import GpsSample, MagSample, Sample
+
+
+class Phase(Enum):
+    WAIT = "wait"              # autopilot, origin, first fixes, perception settling
+    GUIDED = "guided"
+    ARM = "arm"
+    TAKEOFF = "takeoff"
+    SETTLE = "settle"
+    MISSION = "mission"
+    LAND = "land"
+    FALLBACK = "fallback"      # perception unusable: fallback mode commanded, no setpoints
+    LINK_LOST = "link_lost"    # no HEARTBEAT: nothing is sent any more
+
+
+@dataclass(frozen=True)
+class CoreConfig:
+    """Timing and safety of the core (s, Hz, m)."""
+
+    setpoint_hz: float = 25.0          # ≥ 25 Hz, well inside ArduCopter's GUID_TIMEOUT (3 s)
+    retry_s: float = 1.0               # re-send mode/arm/take-off commands not yet effective
+    link_timeout_s: float = 3.0        # HEARTBEAT age (ArduPilot sends 1 Hz) → link lost
+    unusable_after_s: float = 1.0      # vote in alarm this long → perception unusable
+    fallback_mode: str = "LAND"        # LAND, BRAKE or LOITER
+    takeoff_reached: float = 0.95      # fraction of the take-off altitude that ends the climb
+    perception_settle_s: float = 5.0   # branches converge before the detector runs
+
+    def __post_init__(self) -> None:
+        if self.fallback_mode not in COPTER_MODES:
+            raise ValueError(f"fallback_mode {self.fallback_mode!r}: one of "
+                             + ", ".join(COPTER_MODES))
+
+
+@dataclass
+class StepResult:
+    """What one step produced: commands to send, perception cycles run, new events."""
+
+    commands: list[Command] = field(default_factory=list)
+    outputs: list[PerceptionOutput] = field(default_factory=list)
+    events: list[dict] = field(default_factory=list)
+    reference: Reference | None = None
+
+
+class Companion:
+    """One flight of ``scenario`` on ``vehicle`` (module docstring). ``declination_rad``: the
+    magnetic declination at the origin (ArduPilot's COMPASS_DEC), for the compass heading."""
+
+    def __init__(self, vehicle: VehicleParams, scenario: Scenario, *,
+                 declination_rad: float = 0.0, config: CoreConfig = CoreConfig(),
+                 controller=None) -> None:
+        self.vehicle = vehicle
+        self.scenario = scenario
+        self.config = config
+        self.declination_rad = declination_rad
+        self.controller = controller          # None: ArduPilot flies our position targets
+        self.phase = Phase.WAIT
+        self.perception: Perception | None = None
+        self.reception: ReceptionFaults | None = None
+        self.t0: float | None = None           # run time of the scenario's τ = 0
+        self.events: list[dict] = []
+        self._software = FaultSchedule((), np.random.default_rng(0))
+        self._last_sent: dict[str, float] = {}
+        self._next_setpoint = -math.inf
+        self._phase_since = 0.0
+        self._alarm_since: float | None = None
+        self._origin: GeodeticOrigin | None = None
+        self._mag: MagSample | None = None
+        self._sample_clock = 0.0               # latest sample time (the autopilot's clock)
+
+    # --- the step -----------------------------------------------------------------------------
+    def step(self, samples: Sequence[Sample], t: float, autopilot: AutopilotState | None,
+             origin: GeodeticOrigin | None) -> StepResult:
+        """Take the samples accepted by the link at run time ``t`` (s) with the autopilot's
+        latest HEARTBEAT state and the NED origin; return what to send and what happened."""
+        result = StepResult()
+        if self.phase is Phase.LINK_LOST:
+            return result
+        if autopilot is None or t - autopilot.last_seen_s > self.config.link_timeout_s:
+            if self.phase is not Phase.WAIT:
+                self._event(result, t, "link_lost", detail="no HEARTBEAT for "
+                            f"{self.config.link_timeout_s:g} s: setpoints stopped; the "
+                            "vehicle's own failsafe is in charge")
+                self._enter(Phase.LINK_LOST, t)
+            return result
+        self._origin = self._origin or origin
+        if samples:
+            self._sample_clock = max(self._sample_clock, max(s.t for s in samples))
+        samples = self._received(samples)
+        if self.perception is None and not self._start_perception(samples):
+            return result
+        assert self.perception is not None
+        self._force_software_faults(t)
+        result.outputs = self.perception.step(samples, t)
+        for output in result.outputs:
+            for event in output.events:
+                self._record(result, event.to_dict())
+        self._sequence(t, autopilot, result)
+        return result
+
+    # --- inputs -------------------------------------------------------------------------------
+    def _received(self, samples: Sequence[Sample]) -> list[Sample]:
+        if self.reception is None:
+            return list(samples)
+        return [f for s in samples if (f := self.reception.apply(s)) is not None]
+
+    def _start_perception(self, samples: Sequence[Sample]) -> bool:
+        self._mag = self._mag or next((s for s in samples if isinstance(s, MagSample)
+                                       and s.instance == 0), None)
+        gps = next((s for s in samples if isinstance(s, GpsSample) and s.instance == 0), None)
+        origin = self._origin
+        if origin is None or gps is None or self._mag is None:
+            return False
+        geo = GeoOrigin(origin.lat_deg, origin.lon_deg, origin.alt_m, self.declination_rad)
+        scenario = self.scenario
+        self.perception = Perception(
+            self.vehicle, load_named_perception_config(scenario.perception),
+            load_named_filter_config(), geo, settle_s=self.config.perception_settle_s)
+        self.perception.monitoring = False    # armed once airborne (SETTLE)
+        return True
+
+    def _force_software_faults(self, t: float) -> None:
+        """Covariance faults (SPEC §7) forced while active; released when they end."""
+        assert self.perception is not None
+        if self.t0 is None:
+            return
+        tau = t - self.t0
+        for kf in ("kf1", "kf2"):
+            active = self._software.software_faults(kf, tau)
+            branch = self.perception.filters["B1" if kf == "kf1" else "B2"]
+            branch.release_covariance()
+            for fault in active:
+                self.perception.force_covariance(kf, fault.field, fault.value[0])
+
+    # --- the sequence -------------------------------------------------------------------------
+    def _sequence(self, t: float, autopilot: AutopilotState, result: StepResult) -> None:
+        assert self.perception is not None
+        phase, cfg = self.phase, self.config
+        pose = self.perception.voted_pose
+        if phase in (Phase.TAKEOFF, Phase.SETTLE, Phase.MISSION) and self._unusable(t, result):
+            self._event(result, t, "fallback", detail=f"perception unusable: mode "
+                        f"{cfg.fallback_mode} commanded, setpoints stopped")
+            self._enter(Phase.FALLBACK, t)
+            phase = self.phase
+        if phase is Phase.WAIT:
+            if t - self._phase_since >= cfg.perception_settle_s:
+                self._enter(Phase.GUIDED, t)
+        elif phase is Phase.GUIDED:
+            if autopilot.custom_mode == COPTER_MODES["GUIDED"]:
+                self._enter(Phase.ARM, t)
+            else:
+                self._retry(result, t, "mode", SetMode("GUIDED"))
+        elif phase is Phase.ARM:
+            if autopilot.armed:
+                self._enter(Phase.TAKEOFF, t)
+            else:
+                self._retry(result, t, "arm", Arm(True))
+        elif phase is Phase.TAKEOFF:
+            altitude = -pose[2]            # NED origin = home, on the ground
+            if altitude >= cfg.takeoff_reached * self.scenario.takeoff_altitude_m:
+                self.perception.monitoring = True
+                self._enter(Phase.SETTLE, t)
+            else:
+                self._retry(result, t, "takeoff", Takeoff(self.scenario.takeoff_altitude_m),
+                            period=5.0)
+        elif phase is Phase.SETTLE:
+            if t - self._phase_since >= self.scenario.settle_s:
+                self._start_mission(t)
+            else:
+                self._fly(t, self.scenario.trajectory.reference(0.0), result)
+        elif phase is Phase.MISSION:
+            tau = t - self.t0
+            if tau >= self.scenario.duration_s:
+                self._enter(Phase.LAND, t)
+            else:
+                self._fly(t, self.scenario.trajectory.reference(tau), result)
+        elif phase is Phase.LAND:
+            if autopilot.custom_mode != COPTER_MODES["LAND"]:
+                self._retry(result, t, "mode", SetMode("LAND"))
+        elif phase is Phase.FALLBACK:
+            if autopilot.custom_mode != COPTER_MODES[cfg.fallback_mode]:
+                self._retry(result, t, "mode", SetMode(cfg.fallback_mode))
+
+    def _start_mission(self, t: float) -> None:
+        self.t0 = t
+        self._enter(Phase.MISSION, t)
+        sample_t0 = self._sample_clock
+        scenario = self.scenario
+        sensor = [replace(f, start=f.start + sample_t0, end=f.end + sample_t0)
+                  for f in scenario.companion_faults if f.target not in ("kf1", "kf2")]
+        software = [f for f in scenario.companion_faults if f.target in ("kf1", "kf2")]
+        origin = self._origin
+        assert origin is not None
+        rng = np.random.default_rng(scenario.seed)
+        self.reception = ReceptionFaults(FaultSchedule(sensor, rng),
+                                         (origin.lat_deg, origin.lon_deg, origin.alt_m))
+        self._software = FaultSchedule(software, rng)
+
+    def _fly(self, t: float, reference: Reference, result: StepResult) -> None:
+        result.reference = reference
+        if t < self._next_setpoint:
+            return
+        self._next_setpoint = t + 1.0 / self.config.setpoint_hz
+        if self.controller is None:
+            result.commands.append(PositionTarget(
+                tuple(reference.position_ned), tuple(reference.velocity_ned),
+                tuple(reference.acceleration_ned), reference.yaw_rad))
+        else:
+            result.commands.append(self.controller.command(self.perception, reference, t))
+
+    def _unusable(self, t: float, result: StepResult) -> bool:
+        assert self.perception is not None
+        if not self.perception.trusted_branches:
+            return True
+        alarm = any(o.alarm for o in result.outputs)
+        if not alarm:
+            self._alarm_since = None
+            return False
+        self._alarm_since = t if self._alarm_since is None else self._alarm_since
+        return t - self._alarm_since >= self.config.unusable_after_s
+
+    # --- helpers ------------------------------------------------------------------------------
+    def _retry(self, result: StepResult, t: float, key: str, command: Command,
+               period: float | None = None) -> None:
+        if t - self._last_sent.get(key, -math.inf) >= (period or self.config.retry_s):
+            result.commands.append(command)
+            self._last_sent[key] = t
+
+    def _enter(self, phase: Phase, t: float) -> None:
+        self.phase = phase
+        self._phase_since = t
+        self._last_sent.clear()
+
+    def _event(self, result: StepResult, t: float, kind: str, detail: str) -> None:
+        self._record(result, {"t": round(t, 4), "kind": kind, "branch": None, "fault": None,
+                              "sensor": None, "detail": detail})
+
+    def _record(self, result: StepResult, event: dict) -> None:
+        result.events.append(event)
+        self.events.append(event)
+

@@ -1,0 +1,106 @@
+"""PNG plots of a run directory in the style of the thesis's figures (matplotlib, Agg).
+
+This module owns :func:`plot_perception_run`, which reads a run's ``timeseries.csv`` and writes
+the perception figures (thesis Fig 6.12–6.27): the horizontal path of each branch, the voter
+and the truth; x, y, z of each branch against time with the fault window; the agreement
+indicators s12, s13, s23; the residuals between the redundant sensors.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
+import numpy as np  # noqa: E402
+
+_BRANCH_STYLE = {"B1": ("tab:red", "KF1"), "B2": ("tab:blue", "KF2"), "DM": ("tab:green", "DM"),
+                 "voted": ("k", "voter"), "truth": ("tab:gray", "truth")}
+
+
+def read_series(run_dir: str | Path) -> dict[str, np.ndarray]:
+    """Columns of ``timeseries.csv`` as float arrays (empty cells → NaN; ``phase`` as text)."""
+    with (Path(run_dir) / "timeseries.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    columns: dict[str, np.ndarray] = {}
+    for name in rows[0] if rows else ():
+        values = [r[name] for r in rows]
+        if name == "phase":
+            columns[name] = np.array(values)
+        else:
+            columns[name] = np.array([float(v) if v != "" else np.nan for v in values])
+    return columns
+
+
+def _shade(ax, windows: list[tuple[float, float]]) -> None:
+    for start, end in windows:
+        ax.axvspan(start, end, color="tab:orange", alpha=0.15, lw=0)
+
+
+def plot_perception_run(run_dir: str | Path, title: str,
+                        fault_windows: list[tuple[float, float]] = ()) -> list[Path]:
+    """Write ``path.png``, ``position.png``, ``agreement.png``, ``residuals.png`` into
+    ``run_dir``; ``fault_windows``: (start, end) run times shaded on the time plots."""
+    run_dir = Path(run_dir)
+    s = read_series(run_dir)
+    if "t" not in s:
+        return []
+    t = s["t"]
+    written = []
+
+    fig, ax = plt.subplots(figsize=(6, 5))
+    for key in ("truth", "B1", "B2", "DM", "voted"):
+        color, label = _BRANCH_STYLE[key]
+        ax.plot(s[f"{key}_y"], s[f"{key}_x"], color=color, label=label, lw=1)
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.set_title(f"{title}: horizontal path")
+    ax.axis("equal")
+    ax.legend(fontsize=8)
+    written.append(_save(fig, run_dir / "path.png"))
+
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    for ax, axis in zip(axes, ("x", "y", "z")):
+        for key in ("truth", "B1", "B2", "DM", "voted"):
+            color, label = _BRANCH_STYLE[key]
+            ax.plot(t, s[f"{key}_{axis}"], color=color, label=label, lw=1)
+        _shade(ax, list(fault_windows))
+        ax.set_ylabel(f"{axis} NED (m)")
+    axes[0].legend(fontsize=8, ncol=5)
+    axes[0].set_title(f"{title}: position estimates")
+    axes[-1].set_xlabel("time (s)")
+    written.append(_save(fig, run_dir / "position.png"))
+
+    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    for ax, quantity in zip(axes, ("horizontal", "z")):
+        for name, color in (("s12", "tab:purple"), ("s13", "tab:red"), ("s23", "tab:blue")):
+            ax.plot(t, s[f"{name}_{quantity}"], color=color, label=name, lw=1)
+        _shade(ax, list(fault_windows))
+        ax.set_ylim(-0.05, 1.05)
+        ax.set_ylabel(f"agreement {quantity}")
+    axes[0].legend(fontsize=8, ncol=3)
+    axes[0].set_title(f"{title}: agreement indicators")
+    axes[-1].set_xlabel("time (s)")
+    written.append(_save(fig, run_dir / "agreement.png"))
+
+    kinds = [k for k in ("gps", "lidar", "mag", "accel", "gyro") if f"res_{k}" in s]
+    fig, axes = plt.subplots(len(kinds), 1, figsize=(8, 1.6 * len(kinds) + 1), sharex=True,
+                             squeeze=False)
+    for ax, kind in zip(axes[:, 0], kinds):
+        ax.plot(t, s[f"res_{kind}"], lw=1)
+        _shade(ax, list(fault_windows))
+        ax.set_ylabel(kind)
+    axes[0, 0].set_title(f"{title}: residuals between redundant sensors (SI)")
+    axes[-1, 0].set_xlabel("time (s)")
+    written.append(_save(fig, run_dir / "residuals.png"))
+    return written
+
+
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
