@@ -130,5 +130,19 @@ class Airframe:
 
     def min_norm_allocation(self, virtual_input: Sequence[float], torque_per_thrust_m: float) -> np.ndarray:
         """Per-motor thrust ``f = Bᵀ(B·Bᵀ)⁻¹·u`` (eq 3.80 with W = I, no bounds), N."""
-        b = self.effectiveness_matrix(torque_per_thrust_m)
-        return b.T @ np.linalg.solve(b @ b.T, np.asarray(virtual_input, dtype=float))
+        return weighted_min_norm(self.effectiveness_matrix(torque_per_thrust_m), virtual_input)
+
+
+def weighted_min_norm(b: np.ndarray, virtual_input: Sequence[float],
+                      gains: Sequence[float] | None = None) -> np.ndarray:
+    """Closed-form allocation ``u* = G·Bᵀ·(B·G·Bᵀ)⁻¹·u`` (eq 3.80), no bounds.
+
+    ``b`` is any 4×n effectiveness matrix (columns in the unit of ``u*``), ``gains`` the
+    positive diagonal of G (default 1). G is the inverse of the penalty W of eq 3.79
+    (``min u*ᵀ·W·u*`` subject to ``B·u* = u``). Computed as ``G^½·(B·G^½)⁺·u``: the same when B
+    has full row rank, and the minimum-norm least-squares solution when it has not (a
+    degenerate set of motors). :mod:`companion.control.allocation` adds the bounds and the
+    fault-dependent weights.
+    """
+    root = np.ones(b.shape[1]) if gains is None else np.sqrt(np.asarray(gains, dtype=float))
+    return root * (np.linalg.pinv(b * root) @ np.asarray(virtual_input, dtype=float))

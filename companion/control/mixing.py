@@ -1,0 +1,301 @@
+"""Offline control mixing for the coaxial X8 (SPEC §6, thesis §5.1.2, Tables 5.2–5.4, eq 5.30).
+
+Owns the lookup table of the multiplexing strategy: for every combination of complete motor
+failures leaving at least four motors (C(8,1)+C(8,2)+C(8,3)+C(8,4) = 8+28+56+70 = 162), a
+static reallocation in the thesis's form — per-motor gains ``F'_i = g_i·F_i`` applied to the
+nominal commands, ``g_i = 0`` for a failed motor — solved offline by
+:class:`~companion.control.allocation.Allocator`, and the combination's symmetry class.
+
+Solution. ``F'`` is the bounded minimum-norm allocation (eq 3.79, W = I, bounds eq 3.75) of
+the hover wrench ``[m·g, 0, 0, 0]`` with the failed motors at 0 and ``0 ≤ F'_i ≤ f_max``;
+``g_i = F'_i / F_hover`` with ``F_hover`` the nominal (all motors healthy) hover thrust. At
+hover all nominal commands are equal, so minimising ``Σ F'_i²`` is minimising the change
+``Σ (F'_i − F_i)²`` too; it is the objective the thesis used: its eq 5.30 (motor 1 lost:
+``F6' = 0.5·F6``, ``F2,4,8' = 1.5·F``, others unchanged) and every printed entry of Tables
+5.2–5.4 are this solution without the upper bound. The diagonal gains reproduce the wrench
+exactly at hover (equal nominal commands), which is where the thesis defines them.
+
+Feasibility criterion (the thesis's): the hover wrench is reached exactly within the motor
+limits. With the Modulo-X8's limits (F_hover = m·g/(8·η_coax) ≈ 2.18 N, f_max = 5 N, so
+g ≤ 2.29) this marks infeasible exactly the combinations the thesis marks "no solution" —
+each would need a motor at 4·F_hover. Three printed thesis entries (1&3&5, 1&3&7, 1&5&7) put
+a motor at 2.5·F_hover = 5.45 N > f_max; ours reach the same wrench with that motor at f_max.
+Feasible is not the same as controllable: each entry also records its torque authority at
+hover — the largest |τ| reachable along ±x, ±y, ±z (N·m, FRD) with the thrust held at m·g
+and the other torques zero. Where the hover solution needs a healthy motor at 0 (e.g. 1&2:
+motors 5, 6 off) some authority is 0: the hover is on the edge of the attainable set, and a
+disturbance torque that way cannot be rejected. ``controllable`` flags the entries with
+authority in all six directions; the thesis does not make this distinction.
+
+Symmetry classes. Two combinations are equivalent when a symmetry of the vehicle maps one onto
+the other: a rotation about z_body by a multiple of 90° or a mirror in a vertical plane (the
+point group C4v of the square of arms), each carrying a motor to the motor at the image
+position whose spin is the image spin (kept by rotations, reversed by mirrors). With the
+thesis's numbering a 90° rotation or a diagonal mirror carries a bottom motor to a top one,
+so the coaxial top/bottom swap is part of those symmetries (the model gives top and bottom
+rotors the same thrust factor), never a symmetry on its own: swapping every pair alone reverses
+every spin, which is the mirror image of the vehicle in its rotor plane (it maps the hover
+problem to itself with τz negated, but not the vehicle). Under C4v (8 elements) the 162
+combinations fall into 27 classes — the thesis's count. Adding the pure swap (16 elements, all
+the signed permutations of B's columns that fix the thrust row) would give 21. (The thesis's
+tables are not reduced by this symmetry: Table 5.3 prints 1&3&5, 1&3&7 and 1&5&7, one class,
+and omits 1&4&8 and 1&5&8, both infeasible; Table 5.4 prints 7 of the 8 feasible quadruples,
+three classes, without 1&3&6&8.)
+
+Counts for the Modulo-X8: 76 of the 162 combinations feasible (all 8 single and 28 double
+failures, 32 of 56 triples, 8 of 70 quadruples), 34 of them controllable.
+
+Regenerate the data file with::
+
+    python -m companion.control.mixing --out companion/control/data/x8_mixing.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import itertools
+import json
+import shlex
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import linprog
+
+from companion.control.allocation import Allocator
+from companion.model.airframe import Airframe
+from companion.model.params import VehicleParams, load_named_vehicle
+
+#: The vehicle and the smallest number of healthy motors the table covers (thesis §5.1.2).
+VEHICLE = "modulo_x8"
+MIN_HEALTHY = 4
+#: Packaged table, and the command that regenerates it.
+DATA_FILE = "data/x8_mixing.json"
+COMMAND = "python -m companion.control.mixing"
+#: Decimals kept in the file: gains far below the 1e-9 balance tolerance; torque authorities
+#: (N·m, from LPs solved to ~1e-7) to the µN·m. Both stable across platforms.
+DECIMALS = 12
+AUTHORITY_DECIMALS = 6
+#: Order of the six torque-authority values.
+AUTHORITY_AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
+
+# The point group C4v of the square of arms as 2×2 maps of (x, y): rotations by 0°, 90°, 180°
+# and 270° about z_body, and the mirrors in the x–z, y–z and the two diagonal planes.
+_C4V = tuple(np.array(m, dtype=float) for m in (
+    [[1, 0], [0, 1]], [[0, -1], [1, 0]], [[-1, 0], [0, -1]], [[0, 1], [-1, 0]],
+    [[1, 0], [0, -1]], [[-1, 0], [0, 1]], [[0, 1], [1, 0]], [[0, -1], [-1, 0]],
+))
+
+
+def combinations(n_motors: int, min_healthy: int = MIN_HEALTHY) -> list[frozenset[int]]:
+    """Every set of failed motors (1-based) leaving ≥ ``min_healthy``, by size then order."""
+    return [frozenset(c) for k in range(1, n_motors - min_healthy + 1)
+            for c in itertools.combinations(range(1, n_motors + 1), k)]
+
+
+def symmetry_group(airframe: Airframe) -> list[tuple[int, ...]]:
+    """Motor permutations of the C4v symmetries: ``perm[i-1]`` is the image of motor ``i``.
+
+    A symmetry ``g`` carries motor i to the motor at ``g·(x_i, y_i)`` whose yaw sign is
+    ``det(g)·s_i`` (a mirror reverses spin); ``g`` is skipped if no such motor exists.
+    """
+    pos = np.column_stack([airframe.x_m, airframe.y_m])
+    group = []
+    for g in _C4V:
+        det = round(np.linalg.det(g))
+        perm = []
+        for p, s, e in zip(pos, airframe.yaw_sign, airframe.thrust_factor):
+            image = [j for j in range(airframe.n_motors)
+                     if np.allclose(pos[j], g @ p) and airframe.yaw_sign[j] == det * s
+                     and airframe.thrust_factor[j] == e]
+            if len(image) != 1:
+                break
+            perm.append(image[0] + 1)
+        else:
+            group.append(tuple(perm))
+    return group
+
+
+def symmetry_classes(sets: Sequence[frozenset[int]],
+                     group: Sequence[tuple[int, ...]]) -> dict[frozenset[int], int]:
+    """Class id (1, 2, … in order of first appearance in ``sets``) of each set under ``group``."""
+    ids: dict[tuple[int, ...], int] = {}
+    out = {}
+    for s in sets:
+        rep = min(tuple(sorted(perm[i - 1] for i in s)) for perm in group)
+        out[s] = ids.setdefault(rep, len(ids) + 1)
+    return out
+
+
+@dataclass(frozen=True)
+class MixingEntry:
+    """One failure combination: ``F'_i = gains[i-1]·F_i`` (nominal → reconfigured commands).
+
+    ``gains`` is None when ``feasible`` is false; ``torque_authority_nm`` are the largest
+    torques (N·m, FRD) reachable at hover thrust along :data:`AUTHORITY_AXES`.
+    """
+
+    failed: frozenset[int]
+    feasible: bool
+    gains: tuple[float, ...] | None
+    symmetry_class: int
+    torque_authority_nm: tuple[float, ...] | None
+
+    @property
+    def controllable(self) -> bool:
+        """Feasible with torque authority in all six directions at hover."""
+        return self.torque_authority_nm is not None and min(self.torque_authority_nm) > 0.0
+
+    def apply(self, nominal: Sequence[float]) -> np.ndarray:
+        """Reconfigured commands from the nominal ones (thesis form, exact at hover)."""
+        if self.gains is None:
+            raise ValueError(f"no reallocation for failed motors {sorted(self.failed)}")
+        return np.asarray(self.gains) * np.asarray(nominal, dtype=float)
+
+    def to_json(self) -> dict:
+        return {"failed": sorted(self.failed), "feasible": self.feasible,
+                "gains": None if self.gains is None else list(self.gains),
+                "class": self.symmetry_class,
+                "torque_authority_nm": (None if self.torque_authority_nm is None
+                                        else list(self.torque_authority_nm))}
+
+    @classmethod
+    def from_json(cls, d: dict) -> "MixingEntry":
+        def vector(key: str) -> tuple[float, ...] | None:
+            return None if d[key] is None else tuple(float(x) for x in d[key])
+        return cls(frozenset(d["failed"]), bool(d["feasible"]), vector("gains"), int(d["class"]),
+                   vector("torque_authority_nm"))
+
+
+@dataclass(frozen=True)
+class MixingTable:
+    """The offline mixing lookup table (thesis motor numbers 1–8)."""
+
+    vehicle: str
+    inputs_sha256: str
+    command: str
+    entries: dict[frozenset[int], MixingEntry]
+
+    @classmethod
+    def load(cls, path: str | Path | None = None) -> "MixingTable":
+        """Read a table written by :func:`main` (default: the packaged X8 table)."""
+        source = (resources.files("companion.control").joinpath(DATA_FILE) if path is None
+                  else Path(path))
+        doc = json.loads(source.read_text(encoding="utf-8"))
+        entries = [MixingEntry.from_json(e) for e in doc["entries"]]
+        return cls(doc["vehicle"], doc["inputs_sha256"], doc["command"],
+                   {e.failed: e for e in entries})
+
+    def lookup(self, failed: frozenset[int]) -> MixingEntry:
+        """The entry of a set of failed motors; KeyError when the table does not cover it."""
+        try:
+            return self.entries[frozenset(failed)]
+        except KeyError:
+            raise KeyError(f"no mixing entry for failed motors {sorted(failed)} (the table "
+                           f"covers 1 to {MIN_HEALTHY} failures of motors 1–8)") from None
+
+    @property
+    def n_classes(self) -> int:
+        return len({e.symmetry_class for e in self.entries.values()})
+
+
+def _torque_authority(b: np.ndarray, weight_n: float, f_max_n: float) -> tuple[float, ...]:
+    """Largest torque along each of :data:`AUTHORITY_AXES` at hover thrust (LPs), N·m."""
+    n = b.shape[1]
+    out = []
+    for axis in range(1, 4):
+        for sign in (1.0, -1.0):
+            # variables [f_1..f_n, t]: maximise t s.t. B·f = [W, 0, 0, 0] + t·sign·e_axis
+            column = np.zeros((4, 1))
+            column[axis] = -sign
+            res = linprog(np.r_[np.zeros(n), -1.0], A_eq=np.hstack([b, column]),
+                          b_eq=[weight_n, 0.0, 0.0, 0.0],
+                          bounds=[(0.0, f_max_n)] * n + [(None, None)], method="highs")
+            if res.status != 0:
+                raise RuntimeError(f"torque-authority LP failed: {res.message}")
+            out.append(max(0.0, round(float(res.x[-1]), AUTHORITY_DECIMALS)))
+    return tuple(out)
+
+
+def _inputs(params: VehicleParams) -> dict:
+    return {"weight_n": params.weight_n, "f_max_n": params.rotor.f_max_n,
+            "hover_thrust_n": float(params.hover_thrusts_n()[0]),
+            "effectiveness_matrix": params.effectiveness_matrix().tolist()}
+
+
+def build_table(params: VehicleParams, command: str) -> MixingTable:
+    """Solve every combination of :func:`combinations` for ``params`` (coaxial X8 geometry)."""
+    hover = params.hover_thrusts_n()
+    if not np.allclose(hover, hover[0]):
+        raise ValueError("the thesis's gain form needs equal nominal hover thrusts")
+    allocator = Allocator.from_vehicle(params)
+    b = allocator.b
+    wrench = np.array([params.weight_n, 0.0, 0.0, 0.0])
+    sets = combinations(params.n_motors)
+    classes = symmetry_classes(sets, symmetry_group(params.airframe))
+    entries = {}
+    for failed in sets:
+        healthy = np.array([i + 1 not in failed for i in range(params.n_motors)])
+        result = allocator.allocate(wrench, effectiveness=healthy.astype(float))
+        gains = authority = None
+        if result.feasible:
+            gains = tuple(round(float(g), DECIMALS) + 0.0 for g in result.commands / hover)
+            authority = _torque_authority(b[:, healthy], params.weight_n, params.rotor.f_max_n)
+        entries[failed] = MixingEntry(failed, result.feasible, gains, classes[failed], authority)
+    digest = hashlib.sha256(json.dumps(_inputs(params), sort_keys=True).encode()).hexdigest()
+    return MixingTable(params.name, digest, command, entries)
+
+
+def to_json(table: MixingTable, params: VehicleParams) -> str:
+    """The data file's text: provenance, the inputs used, the classes and the entries."""
+    reps: dict[int, list[int]] = {}
+    for e in table.entries.values():
+        reps.setdefault(e.symmetry_class, sorted(e.failed))
+    doc = {
+        "description": "Offline control mixing (thesis §5.1.2): F'_i = gains[i-1]·F_i at hover, "
+                       "motors numbered as the thesis; see companion/control/mixing.py.",
+        "command": table.command,
+        "vehicle": table.vehicle,
+        "inputs_sha256": table.inputs_sha256,
+        "inputs": _inputs(params),
+        "symmetry": "C4v (rotations by 90° about z, vertical mirrors; spin kept by rotations, "
+                    "reversed by mirrors)",
+        "authority_axes": list(AUTHORITY_AXES),
+        "classes": [reps[k] for k in sorted(reps)],
+        "entries": [e.to_json() for e in table.entries.values()],
+    }
+    parts = []
+    for key, value in doc.items():   # one line per class and per entry, for readable diffs
+        if key in ("classes", "entries"):
+            rows = ",\n".join("  " + json.dumps(x, ensure_ascii=False) for x in value)
+            parts.append(f" {json.dumps(key)}: [\n{rows}\n ]")
+        else:
+            parts.append(f" {json.dumps(key)}: {json.dumps(value, ensure_ascii=False)}")
+    return "{\n" + ",\n".join(parts) + "\n}\n"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Regenerate the mixing table: ``python -m companion.control.mixing --out FILE``."""
+    args_list = list(sys.argv[1:] if argv is None else argv)
+    parser = argparse.ArgumentParser(prog=COMMAND, description=__doc__.splitlines()[0])
+    parser.add_argument("--out", required=True, type=Path, help="JSON file to write")
+    parser.add_argument("--vehicle", default=VEHICLE, help="configs/vehicles/NAME.toml (x8 frame)")
+    args = parser.parse_args(args_list)
+    params = load_named_vehicle(args.vehicle)
+    if params.frame != "x8":
+        parser.error(f"vehicle {args.vehicle!r} is a {params.frame!r} frame, not a coaxial x8")
+    table = build_table(params, shlex.join([*COMMAND.split(), *args_list]))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(to_json(table, params), encoding="utf-8")
+    feasible = sum(e.feasible for e in table.entries.values())
+    print(f"{args.out}: {len(table.entries)} combinations, {feasible} feasible, "
+          f"{table.n_classes} symmetry classes")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
