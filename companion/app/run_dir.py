@@ -45,6 +45,7 @@ class RunDirectory:
         self._series_file = (self.path / "timeseries.csv").open("w", newline="")
         self._series = csv.DictWriter(self._series_file, COLUMNS, extrasaction="ignore")
         self._series.writeheader()
+        self._series_file.flush()
         self._events = (self.path / "events.jsonl").open("w")
         self._closed = False
 

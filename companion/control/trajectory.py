@@ -127,10 +127,12 @@ class Circle:
         self.center = np.array([center[0], center[1], start[2]])
         self.phase0 = math.atan2(offset[1], offset[0])
         self.rate = (1.0 if clockwise else -1.0) * speed_m_s / self.radius_m   # rad/s, NED
-        self.ramp_s = ramp_s
         sweep = 2.0 * math.pi * turns
-        # the two ramps each sweep half of what full rate would over ramp_s
-        self.cruise_s = max(0.0, sweep / abs(self.rate) - ramp_s)
+        # the two ramps each sweep half of what full rate would over ramp_s; a sweep shorter
+        # than one ramp at full rate shortens the ramps (and has no cruise)
+        ramp_s = min(ramp_s, sweep / abs(self.rate))
+        self.cruise_s = sweep / abs(self.rate) - ramp_s
+        self.ramp_s = ramp_s
         self.duration_s = self.cruise_s + 2.0 * ramp_s
         self.yaw_rad = yaw_rad
 

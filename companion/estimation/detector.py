@@ -289,9 +289,9 @@ class FaultDetector:
         for name, (seconds, twin_span) in frozen_s.items():
             kind, index = name[:-1], int(name[-1]) - 1
             limit = limits.get(kind)
-            if limit is None:
-                continue
-            if seconds < limit or twin_span < spans[kind]:
+            if limit is None or index not in (0, 1):
+                continue   # not checked, or not a sensor of B1/B2 (a third IMU)
+            if seconds < limit or twin_span < spans.get(kind, math.inf):
                 self._frozen_armed[name] = True
             elif self._frozen_armed.get(name, True):
                 found.append((seconds / limit, name, kind, index))
