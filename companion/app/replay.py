@@ -1,4 +1,4 @@
-"""``ftc replay FILE.tlog``: the perception pipeline over a recorded flight, offline.
+"""``ftc replay FILE.tlog``: the perception pipeline and motor FDI over a recorded flight, offline.
 
 The log goes through the live path — :class:`~companion.link.tlog.TlogReplay` as the transport
 of an :class:`~companion.link.ArduPilotLink` (decoding, validation, watchdog), then
@@ -6,12 +6,16 @@ of an :class:`~companion.link.ArduPilotLink` (decoding, validation, watchdog), t
 its first message). The pipeline starts on the first GPS1 fix once the link has the home origin
 (HOME_POSITION / GPS_GLOBAL_ORIGIN). The magnetic declination is taken from the recording's
 truth (SIMSTATE yaw against the first level compass heading) when the log has it — real
-ArduPilot SITL logs do — else 0.
+ArduPilot SITL logs do — else 0. Motor FDI (:class:`~companion.estimation.motor_fdi.MotorFdi`,
+``configs/fdi/motor.toml``) runs from the log's first sample on; it needs SERVO_OUTPUT_RAW
+(and ESC telemetry or an IMU), so a log without motor commands raises no motor event.
+Its events (kind ``motor_failure``) are stamped with the log time of the sample that
+completed them.
 
 Written to the run directory (DESIGN.md "Outputs of a run"): ``events.jsonl`` (one line per
 event, flushed as it happens) and ``summary.json`` with the metrics. Injection instants are
 the log's PARAM_VALUE echoes of non-zero SIM_* fault parameters; latencies are measured from
-the first, and are null when the log has none.
+the first, and are null when the log has none; a ``motor_failure`` counts as a detection.
 """
 
 from __future__ import annotations
@@ -26,6 +30,8 @@ import pymap3d
 
 from companion.estimation.branch_filter import GeoOrigin
 from companion.estimation.filter_config import load_named_filter_config
+from companion.estimation.motor_fdi import MotorFdi
+from companion.estimation.motor_fdi_config import load_named_motor_fdi_config
 from companion.estimation.perception import Perception
 from companion.estimation.perception_config import load_named_perception_config
 from companion.link import ArduPilotLink
@@ -37,6 +43,8 @@ from companion.samples import GpsSample, MagSample
 #: SIM_* parameters whose non-zero value is a fault injection (ArduCopter SITL names)
 _FAULT_PARAMS = ("SIM_GPS1_GLTCH", "SIM_GPS2_GLTCH", "SIM_ENGINE_FAIL", "SIM_ACC", "SIM_GYR",
                  "SIM_FTC_")
+#: event kinds that are detections (latency, false alarms)
+_DETECTIONS = ("detected", "motor_failure")
 
 
 @dataclass
@@ -64,8 +72,16 @@ def replay(log: Path, out_dir: Path, vehicle_name: str) -> ReplayResult:
     vehicle = load_named_vehicle(vehicle_name)
     source = TlogReplay(log)
     link = ArduPilotLink(source, servo_map=vehicle.servo_map)
+    motor_fdi = MotorFdi(vehicle, load_named_motor_fdi_config())
     out_dir.mkdir(parents=True, exist_ok=True)
     events_file = (out_dir / "events.jsonl").open("w")
+    events: list[dict] = []
+
+    def emit(event: dict) -> None:
+        events.append(event)
+        events_file.write(json.dumps(event) + "\n")
+        events_file.flush()
+
     perception: Perception | None = None
     first_mag: MagSample | None = None
     errors: list[float] = []
@@ -77,6 +93,8 @@ def replay(log: Path, out_dir: Path, vehicle_name: str) -> ReplayResult:
             t = step_t
             samples = link.poll(t)
             autopilot_t = max([autopilot_t, *(s.t for s in samples)])
+            for motor_event in motor_fdi.step(samples):
+                emit(_on_log_clock(motor_event.to_dict(), t - autopilot_t))
             first_mag = first_mag or next((s for s in samples if isinstance(s, MagSample)
                                            and s.instance == 0), None)
             if perception is None:
@@ -86,16 +104,13 @@ def replay(log: Path, out_dir: Path, vehicle_name: str) -> ReplayResult:
                 offset = t - autopilot_t
             for output in perception.step(samples, autopilot_t):
                 for event in output.events:
-                    events_file.write(json.dumps(_on_log_clock(event.to_dict(), offset)) + "\n")
-                    events_file.flush()
+                    emit(_on_log_clock(event.to_dict(), offset))
                 if source.truth and link.origin is not None:
                     errors.append(_horizontal_error(output.pose, source.truth[-1], link.origin))
     finally:
         events_file.close()
         source.close()
-    events = [] if perception is None else [_on_log_clock(e.to_dict(), offset)
-                                            for e in perception.events]
-    summary = _summary(log, vehicle_name, t, source, events, errors, link)
+    summary = _summary(log, vehicle_name, t, source, events, errors, link, motor_fdi)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return ReplayResult(summary, out_dir)
 
@@ -127,9 +142,10 @@ def _horizontal_error(pose: np.ndarray, truth: TruthFix, origin) -> float:
 
 
 def _summary(log: Path, vehicle: str, duration: float, source: TlogReplay,
-             events: list[dict], errors: list[float], link: ArduPilotLink) -> dict:
+             events: list[dict], errors: list[float], link: ArduPilotLink,
+             motor_fdi: MotorFdi) -> dict:
     start = _injection_start(source)
-    detected = [e for e in events if e["kind"] == "detected"]
+    detected = [e for e in events if e["kind"] in _DETECTIONS]
     identified = [e for e in events if e["kind"] == "identified"]
 
     def latency(found: list[dict]) -> float | None:
@@ -149,5 +165,6 @@ def _summary(log: Path, vehicle: str, duration: float, source: TlogReplay,
             "voter_error_max_m": round(max(errors), 3) if errors else None,
             "rejected_samples": link.rejected,
             "bad_frames": source.bad_data + link.stats.bad_frames,
+            "motor_fdi_ignored": dict(motor_fdi.ignored),
         },
     }

@@ -1,0 +1,172 @@
+"""Model-based motor FDI: the wrench the commands should produce against the vehicle's motion.
+
+This module owns :class:`ModelDetector`, the motor detector for when ESC telemetry is absent
+or carries nothing (real ArduPilot SITL, many real ESCs). From SERVO_OUTPUT_RAW and one IMU:
+
+* commanded wrench ``u_cmd = B·(l̂ ⊙ f(PWM))`` (N, N·m, FRD; eq 3.77–3.78, B linearised about
+  hover, :meth:`VehicleParams.effectiveness_matrix`): ``f`` the rotor map's thrust of each
+  command, ``l̂`` the effectiveness already declared (1 for healthy motors), low-passed over
+  the derivative's time constant plus ``command_lag_s`` (motor and telemetry lag);
+* measured wrench ``u_meas = [−m·a_z, I·ω̇ + ω×(I·ω)]`` (SPEC §2 rigid body; the rotors'
+  gyroscopic term is neglected, as SPEC §2 allows): the accelerometer's specific force gives
+  the thrust directly, ``ω̇`` is the dirty derivative ``s/(τs+1)`` of the gyro;
+* thrust scale ``k`` = measured / commanded thrust, learnt (first-order, clamped) while airborne
+  with no motor suspect — it absorbs a mismatch between the companion's rotor map and mass and
+  the vehicle's (as ArduPilot's MOT_THST_HOVER learning does);
+* residual ``r = LP(k·u_cmd − u_meas)``: a motor j that lost ``δ_j = 1 − l_j`` of its thrust
+  leaves ``r ≈ a_j·δ_j`` with ``a_j = k·B_j·l̂_j·f_j`` (in steady state too: the autopilot's
+  integrators raise the dead motor's command, and the torque that command should produce is
+  missing). With weights ``W = diag(1/σ²)``, least squares per motor gives
+  ``δ_j = a_jᵀWr / a_jᵀWa_j`` and the fit ``ρ_j = (a_jᵀWr)² / (a_jᵀWa_j · rᵀWr)`` (cos² of
+  the angle between ``r`` and ``a_j``); the candidate is the motor of best fit with
+  ``δ_j > 0``.
+
+The candidate counts only when ``ρ_j ≥ min_fit``, ``√(rᵀWr) ≥ min_significance`` and the
+command-divergence signature holds: its PWM is above the median command and the PWM of the
+motor opposite it (the most anti-parallel torque column: on the X8 the other level of the
+diagonal arm) below it, each by ``divergence_us``. Its estimate ``l̂_j·(1 − δ_j)`` then goes to
+the :class:`~companion.estimation.motor_fault.MotorClassifier`; every other motor is cleared.
+Nothing is judged until the mean throttle has stayed ≥ ``min_throttle`` for
+``airborne_settle_s`` (take-off, ground contact), and an IMU gap longer than ``max_gap_s``
+restarts the filters.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from companion.estimation.detector import LowPass
+from companion.estimation.motor_fault import MotorClassifier, MotorFaultEvent
+from companion.estimation.motor_fdi_config import DecisionConfig, ModelConfig
+from companion.model.params import VehicleParams
+from companion.samples import ImuSample, MotorPwmSample
+
+
+def opposite_motors(b: np.ndarray, weights: np.ndarray) -> tuple[int, ...]:
+    """For each motor, the motor whose torque column (rows 1–3 of ``b``, weighted) is the most
+    anti-parallel to its own (on the X8: the diagonal arm's motor of the other spin)."""
+    cols = b[1:] * np.sqrt(weights[1:])[:, None]
+    unit = cols / np.linalg.norm(cols, axis=0)
+    cosine = unit.T @ unit
+    return tuple(int(np.argmin(row)) for row in cosine)
+
+
+class ModelDetector:
+    """Model-based motor FDI of one vehicle (see the module docstring)."""
+
+    def __init__(self, vehicle: VehicleParams, config: ModelConfig,
+                 decision: DecisionConfig) -> None:
+        self._config = config
+        self._rotor = vehicle.rotor
+        self._mass = vehicle.mass_kg
+        self._inertia = np.asarray(vehicle.inertia_kg_m2)
+        self._b = vehicle.effectiveness_matrix()
+        self._weights = 1.0 / np.square(config.sigma)
+        self._opposite = opposite_motors(self._b, self._weights)
+        self.classifier = MotorClassifier(decision, vehicle.servo_map, "model")
+        self.thrust_scale = 1.0            # k, measured / commanded thrust
+        self.residual = np.zeros(4)        # r, [N, N·m, N·m, N·m]
+        # (motor, l_j, ρ_j) of a significant residual that a motor fits; k is not learnt then
+        self.candidate: tuple[int, float, float] | None = None
+        self._thrust = np.zeros(vehicle.n_motors)   # f(PWM) of the latest command, N
+        self._pwm: np.ndarray | None = None
+        self._airborne_since: float | None = None
+        self._t: float | None = None
+        # k's filter starts at each flight's first airborne ratio, then follows slowly
+        self._scale = LowPass(config.thrust_scale_time_constant_s)
+        self._reset_filters()
+
+    def _reset_filters(self) -> None:
+        c = self._config
+        self._gyro = LowPass(c.derivative_time_constant_s)
+        self._command = LowPass(c.derivative_time_constant_s + c.command_lag_s)
+        self._residual = LowPass(c.residual_time_constant_s)
+
+    def on_pwm(self, sample: MotorPwmSample) -> None:
+        """Hold the new command (µs) and its thrust (N) until the next one."""
+        self._pwm = np.asarray(sample.pwm_us, dtype=float)
+        self._thrust = np.array([self._rotor.thrust_n(p) for p in sample.pwm_us])
+        span = self._rotor.pwm_max_us - self._rotor.pwm_min_us
+        throttle = float(np.mean(np.clip((self._pwm - self._rotor.pwm_min_us) / span, 0.0, 1.0)))
+        if throttle < self._config.min_throttle:
+            self._airborne_since = None
+            self._scale = LowPass(self._config.thrust_scale_time_constant_s)  # relearn k
+        elif self._airborne_since is None:
+            self._airborne_since = sample.t
+
+    def on_imu(self, sample: ImuSample) -> MotorFaultEvent | None:
+        """One residual update at the IMU's time; the event it completes, if any."""
+        c = self._config
+        if sample.instance != c.imu_instance or self._pwm is None:
+            return None
+        if self._t is not None and not 0.0 < sample.t - self._t <= c.max_gap_s:
+            self._reset_filters()
+        self._t = sample.t
+        measured = self._measured_wrench(sample)
+        declared = np.asarray(self.classifier.effectiveness)
+        columns = self._b * (declared * self._thrust)          # a_j / k, one per motor
+        command = self._command.update(sample.t, columns.sum(axis=1))
+        airborne = (self._airborne_since is not None
+                    and sample.t - self._airborne_since >= c.airborne_settle_s)
+        if not airborne:
+            self.candidate = None
+            self._clear_all()
+            return None
+        k = self.thrust_scale
+        self.residual = self._residual.update(sample.t, k * command - measured)
+        event = self._judge(sample.t, k * columns)
+        if event is not None:
+            self._reset_filters()   # the filtered residual was made with the old l̂
+        elif self.candidate is None and command[0] > 0.0:
+            self._learn_scale(sample.t, measured[0] / command[0])
+        return event
+
+    def _learn_scale(self, t: float, ratio: float) -> None:
+        """Follow k towards measured/commanded thrust, clamped to ``thrust_scale_range``."""
+        low, high = self._config.thrust_scale_range
+        self.thrust_scale = float(np.clip(self._scale.update(t, ratio), low, high))
+        self._scale.value = self.thrust_scale
+
+    def _measured_wrench(self, sample: ImuSample) -> np.ndarray:
+        """[−m·a_z, I·ω̇ + ω×(I·ω)] (N, N·m, FRD) with ω̇ the gyro's dirty derivative."""
+        gyro = np.asarray(sample.gyro, dtype=float)
+        tau = self._config.derivative_time_constant_s
+        previous = self._gyro.value
+        omega = self._gyro.update(sample.t, gyro)
+        # backward-Euler s/(τs+1): (ω − ω_f,new)/τ; zero on the first sample
+        omega_dot = np.zeros(3) if previous is None else (gyro - omega) / tau
+        torque = self._inertia * omega_dot + np.cross(omega, self._inertia * omega)
+        return np.concatenate(([-self._mass * sample.accel[2]], torque))
+
+    def _judge(self, t: float, columns: np.ndarray) -> MotorFaultEvent | None:
+        c = self._config
+        r, w = self.residual, self._weights
+        energy = float(r @ (w * r))
+        projections = (w * r) @ columns                       # a_jᵀWr
+        norms = np.einsum("ij,i,ij->j", columns, w, columns)   # a_jᵀWa_j
+        usable = (norms > 0.0) & (projections > 0.0)
+        self.candidate = None
+        if np.sqrt(energy) >= c.min_significance and usable.any():
+            fit = np.where(usable, projections**2 / np.where(usable, norms, 1.0) / energy, 0.0)
+            j = int(np.argmax(fit))
+            estimate = self.classifier.effectiveness[j] * (1.0 - projections[j] / norms[j])
+            if fit[j] >= c.min_fit:
+                self.candidate = (j, float(estimate), float(fit[j]))
+            if self.candidate is not None and self._diverges(j):
+                self._clear_all(except_motor=j)
+                return self.classifier.update(t, j, estimate)
+        self._clear_all()
+        return None
+
+    def _diverges(self, j: int) -> bool:
+        """The command-divergence signature of motor ``j`` (see the module docstring)."""
+        assert self._pwm is not None
+        median = float(np.median(self._pwm))
+        margin = self._config.divergence_us
+        return (self._pwm[j] - median >= margin
+                and median - self._pwm[self._opposite[j]] >= margin)
+
+    def _clear_all(self, except_motor: int | None = None) -> None:
+        for i in range(len(self._thrust)):
+            if i != except_motor:
+                self.classifier.clear(i)

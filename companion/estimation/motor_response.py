@@ -1,0 +1,78 @@
+"""What to do about detected motor losses: the response policy (thesis §5.3.4 "health
+monitoring"; issue 4: report only, LAND, or a mode change near the fault-tolerance limit).
+
+This module owns :class:`ResponsePolicy` and the :class:`Response` it returns — data, which
+the flight loop turns into MAVLink (a mode change; LAND is the mode ``LAND``). The vehicle is
+near its limit when either
+
+* the number of failed motors (effectiveness ≤ the failed level) reaches
+  ``max_failed_motors``, or
+* the hover thrust margin left is below ``min_thrust_margin``: the largest total thrust the
+  motors can give with zero torque, ``max s`` subject to ``B·L·f = [s·m·g, 0, 0, 0]``,
+  ``0 ≤ f ≤ f_max`` (eq 3.77–3.79, L = diag(l̂)), divided by the weight — an LP (scipy).
+
+Otherwise the response is ``report``: the events are the whole answer.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linprog
+
+from companion.estimation.motor_fdi_config import DecisionConfig, ResponseConfig
+from companion.model.params import VehicleParams
+
+
+@dataclass(frozen=True)
+class Response:
+    """``action`` ∈ report, land, mode; ``mode`` the flight mode to switch to (None for
+    report); ``reason`` in words; the failed motors (1-based) and the thrust margin it saw."""
+
+    action: str
+    mode: str | None
+    reason: str
+    failed_motors: tuple[int, ...]
+    thrust_margin: float
+
+
+class ResponsePolicy:
+    """The configured response to the motors' estimated effectiveness on ``vehicle``."""
+
+    def __init__(self, vehicle: VehicleParams, config: ResponseConfig,
+                 decision: DecisionConfig) -> None:
+        self._config = config
+        self._failed_level = decision.failed_max_effectiveness
+        self._b = vehicle.effectiveness_matrix()
+        self._f_max = vehicle.rotor.f_max_n
+        self._weight = vehicle.weight_n
+
+    def thrust_margin(self, effectiveness: Sequence[float]) -> float:
+        """Largest zero-torque thrust with effectiveness ``l̂`` (our motor order) / weight."""
+        l_hat = np.asarray(effectiveness, dtype=float)
+        if l_hat.shape != (self._b.shape[1],) or not np.all(np.isfinite(l_hat)):
+            raise ValueError(f"effectiveness {list(effectiveness)} must be "
+                             f"{self._b.shape[1]} finite values")
+        n = len(l_hat)
+        b = self._b * np.clip(l_hat, 0.0, 1.0)
+        # variables [f_1..f_n, s]: maximise s with B·L·f − [s·W, 0, 0, 0] = 0
+        a_eq = np.hstack([b, -np.array([[self._weight], [0.0], [0.0], [0.0]])])
+        result = linprog(np.r_[np.zeros(n), -1.0], A_eq=a_eq, b_eq=np.zeros(4),
+                         bounds=[(0.0, self._f_max)] * n + [(0.0, None)], method="highs")
+        return max(0.0, float(result.x[-1])) if result.status == 0 else 0.0
+
+    def evaluate(self, effectiveness: Sequence[float]) -> Response:
+        """The response to the current estimates (e.g. :attr:`MotorFdi.effectiveness`)."""
+        margin = self.thrust_margin(effectiveness)
+        failed = tuple(i + 1 for i, l in enumerate(effectiveness) if l <= self._failed_level)
+        c = self._config
+        reasons = []
+        if len(failed) >= c.max_failed_motors:
+            reasons.append(f"{len(failed)} motors failed (limit {c.max_failed_motors})")
+        if margin < c.min_thrust_margin:
+            reasons.append(f"thrust margin {margin:.2f} < {c.min_thrust_margin}")
+        if not reasons:
+            return Response("report", None, "within the fault-tolerance limit", failed, margin)
+        return Response(c.action, c.mode, "; ".join(reasons), failed, margin)
