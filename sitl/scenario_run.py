@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.app.attitude_pilot import AttitudePilot
 from companion.app.core import Companion, CoreConfig, Phase
 from companion.app.run_dir import RunDirectory, perception_row
 from companion.app.scenario import Scenario
@@ -59,8 +60,9 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, seed: int | None = Non
                  core_config: CoreConfig = CoreConfig()) -> RunResult:
     """Fly ``scenario`` in lockstep with ``seed`` (default: the scenario's); write ``out_dir``.
 
-    ``controller_factory(vehicle, scenario)`` builds the attitude-setpoint controller adapter
-    for controllers other than ``ardupilot`` (issue "Control"); None flies position targets.
+    Controllers other than ``ardupilot`` fly through :class:`~companion.app.attitude_pilot.AttitudePilot`
+    (SET_ATTITUDE_TARGET), built by ``controller_factory(vehicle, scenario)`` (default: the
+    scenario's controller with ``configs/control/default.toml``).
     """
     seed = scenario.seed if seed is None else seed
     vehicle = load_named_vehicle(scenario.vehicle)
@@ -73,9 +75,8 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, seed: int | None = Non
     link = ArduPilotLink(lockstep, servo_map=vehicle.servo_map, recorder=run.tlog)
     link.request_streams({k: v for k, v in STREAMS.items()
                           if vehicle.n_motors > 4 or not k.endswith("5_TO_8")})
-    controller = (controller_factory(vehicle, scenario)
-                  if controller_factory is not None and scenario.controller != "ardupilot"
-                  else None)
+    factory = controller_factory or (lambda v, s: AttitudePilot(v, s.controller))
+    controller = None if scenario.controller == "ardupilot" else factory(vehicle, scenario)
     core = Companion(vehicle, scenario, config=core_config, controller=controller,
                      declination_rad=math.radians(sensors.origin.declination_deg))
     errors = ErrorLog()
@@ -88,7 +89,7 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, seed: int | None = Non
             t = lockstep.t
             samples = link.poll(t)
             started = time.perf_counter_ns()
-            result = core.step(samples, t, link.autopilot, link.origin)
+            result = core.step(samples, t, link.autopilot, link.origin, link.params)
             errors.cpu_us.append((time.perf_counter_ns() - started) / 1e3)
             for command in result.commands:
                 link.send_command(command)
@@ -110,6 +111,7 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, seed: int | None = Non
                     if reference is not None:
                         errors.tracking.append(tuple(np.asarray(truth.position_ned)
                                                      - reference.position_ned))
+                        errors.control.append(tuple(output.pose[:3] - reference.position_ned))
             if core.phase in (Phase.LAND, Phase.FALLBACK, Phase.LINK_LOST) and not sim.copter.armed:
                 break
     finally:

@@ -5,7 +5,8 @@ This module owns the flight sequence and what happens each step, on the caller's
 
 1. **wait** for the autopilot's HEARTBEAT, the NED origin, a GPS1 fix and a compass sample,
    then start :class:`~companion.estimation.perception.Perception` and let it settle;
-2. **GUIDED, arm, take off** (SetMode / Arm / Takeoff, re-sent each ``retry_s`` until the
+2. for our attitude set-points, **GUID_OPTIONS bit 3** (thrust is thrust) read, set with
+   PARAM_SET and verified in the PARAM_VALUE echo; then **GUIDED, arm, take off** (SetMode / Arm / Takeoff, re-sent each ``retry_s`` until the
    HEARTBEAT shows them, as a GCS does); climb to the scenario's altitude and settle;
 3. **mission**: scenario time τ = t − t0 starts; the trajectory gives the reference; the
    scenario's controller flies it — ``ardupilot``: position targets for ArduCopter's own
@@ -32,7 +33,7 @@ the run time ``t`` (the scenario's τ = 0 is :attr:`Companion.t0`).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from enum import Enum
 
@@ -48,15 +49,20 @@ from companion.faults import FaultSchedule
 from companion.faults.reception import ReceptionFaults
 from companion.link.ardupilot import AutopilotState
 from companion.link.commands import (
-    COPTER_MODES, Arm, Command, PositionTarget, SetMode, Takeoff,
+    COPTER_MODES, Arm, Command, ParamRead, ParamSet, PositionTarget, SetMode, Takeoff,
 )
 from companion.link.decode import GeodeticOrigin
 from companion.model.params import VehicleParams
 from companion.samples import GpsSample, MagSample, Sample
 
 
+#: GUID_OPTIONS bit 3: SET_ATTITUDE_TARGET's thrust field is thrust, not a climb rate
+GUID_OPTION_THRUST = 1 << 3
+
+
 class Phase(Enum):
     WAIT = "wait"              # autopilot, origin, first fixes, perception settling
+    PARAMS = "params"          # GUID_OPTIONS bit 3 (thrust is thrust), for attitude set-points
     GUIDED = "guided"
     ARM = "arm"
     TAKEOFF = "takeoff"
@@ -120,12 +126,16 @@ class Companion:
         self._origin: GeodeticOrigin | None = None
         self._mag: MagSample | None = None
         self._sample_clock = 0.0               # latest sample time (the autopilot's clock)
+        self._params: Mapping[str, float] = {}
 
     # --- the step -----------------------------------------------------------------------------
     def step(self, samples: Sequence[Sample], t: float, autopilot: AutopilotState | None,
-             origin: GeodeticOrigin | None) -> StepResult:
+             origin: GeodeticOrigin | None,
+             params: Mapping[str, float] | None = None) -> StepResult:
         """Take the samples accepted by the link at run time ``t`` (s) with the autopilot's
-        latest HEARTBEAT state and the NED origin; return what to send and what happened."""
+        latest HEARTBEAT state, the NED origin and the parameters it has reported; return what
+        to send and what happened."""
+        self._params = params or {}
         result = StepResult()
         if self.phase is Phase.LINK_LOST:
             return result
@@ -197,7 +207,16 @@ class Companion:
             phase = self.phase
         if phase is Phase.WAIT:
             if t - self._phase_since >= cfg.perception_settle_s:
+                self._enter(Phase.GUIDED if self.controller is None else Phase.PARAMS, t)
+        elif phase is Phase.PARAMS:
+            options = self._params.get("GUID_OPTIONS")
+            if options is None:
+                self._retry(result, t, "read", ParamRead("GUID_OPTIONS"))
+            elif int(options) & GUID_OPTION_THRUST:
                 self._enter(Phase.GUIDED, t)
+            else:
+                self._retry(result, t, "set", ParamSet("GUID_OPTIONS",
+                                                       int(options) | GUID_OPTION_THRUST, True))
         elif phase is Phase.GUIDED:
             if autopilot.custom_mode == COPTER_MODES["GUIDED"]:
                 self._enter(Phase.ARM, t)

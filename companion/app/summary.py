@@ -25,6 +25,7 @@ class ErrorLog:
 
     voter: list[float] = field(default_factory=list)              # |voted − truth| 3-D
     tracking: list[tuple[float, float, float]] = field(default_factory=list)   # truth − ref
+    control: list[tuple[float, float, float]] = field(default_factory=list)    # voted − ref
     cpu_us: list[float] = field(default_factory=list)
 
 
@@ -45,16 +46,22 @@ def false_alarms(events: Sequence[Mapping], first_fault_t: float | None) -> int:
                and (first_fault_t is None or e["t"] < first_fault_t))
 
 
+def _per_axis(errors: Sequence[tuple[float, float, float]]) -> tuple[dict, dict]:
+    """RMS and max |error| per axis x, y, z (None without samples)."""
+    array = np.asarray(errors, dtype=float).reshape(-1, 3)
+    axes = ("x", "y", "z")
+    if not len(array):
+        return {a: None for a in axes}, {a: None for a in axes}
+    return ({a: _round(float(np.sqrt(np.mean(array[:, i] ** 2)))) for i, a in enumerate(axes)},
+            {a: _round(float(np.max(np.abs(array[:, i])))) for i, a in enumerate(axes)})
+
+
 def build_summary(*, scenario: str, seed: int | None, vehicle: str, duration_s: float,
                   events: Sequence[Mapping], first_fault_t: float | None, errors: ErrorLog,
                   extra: Mapping | None = None) -> dict:
     """The ``summary.json`` dictionary; ``first_fault_t`` in run time (s) or None."""
-    tracking = np.asarray(errors.tracking, dtype=float).reshape(-1, 3)
-    axes = ("x", "y", "z")
-    rms_m = ({a: _round(float(np.sqrt(np.mean(tracking[:, i] ** 2)))) for i, a in enumerate(axes)}
-             if len(tracking) else {a: None for a in axes})
-    max_m = ({a: _round(float(np.max(np.abs(tracking[:, i])))) for i, a in enumerate(axes)}
-             if len(tracking) else {a: None for a in axes})
+    rms_m, max_m = _per_axis(errors.tracking)
+    control_rms_m, _ = _per_axis(errors.control)
     cpu = np.asarray(errors.cpu_us, dtype=float)
     metrics = {
         "detection_latency_s": _latency(events, "detected", first_fault_t),
@@ -63,8 +70,9 @@ def build_summary(*, scenario: str, seed: int | None, vehicle: str, duration_s: 
         "voter_error_rms_m": (_round(float(np.sqrt(np.mean(np.square(errors.voter)))))
                               if errors.voter else None),
         "voter_error_max_m": _round(max(errors.voter)) if errors.voter else None,
-        "rms_m": rms_m,
+        "rms_m": rms_m,                   # the truth's distance to the reference, per axis
         "max_m": max_m,
+        "control_rms_m": control_rms_m,   # the voted estimate's: what the controller sees
         "cpu_us_per_step": ({"median": _round(float(np.median(cpu)), 1),
                              "p99": _round(float(np.percentile(cpu, 99)), 1)}
                             if len(cpu) else {"median": None, "p99": None}),

@@ -184,6 +184,13 @@ class Perception:
         trusted = self.trusted_branches or BRANCHES
         return np.mean([self.filters[b].velocity() for b in trusted], axis=0)
 
+    def rates_body(self) -> np.ndarray:
+        """Body rates (rad/s, FRD) of the latest gyro sample of the first trusted branch's
+        IMU (zeros before one arrives)."""
+        branch = (self.trusted_branches or BRANCHES)[0]
+        sample = self._latest.get(("imu", self._route[(branch, "imu")]))
+        return np.zeros(3) if sample is None else np.asarray(sample.gyro, dtype=float)
+
     @property
     def voted_pose(self) -> np.ndarray:
         """The latest voted [x, y, z, φ, θ, ψ] (m, rad; NED)."""

@@ -178,6 +178,7 @@ class ArduPilotLink:
         self._next_heartbeat_s: float | None = None
         self._next_origin_request_s = 0.0
         self._now_s = 0.0
+        self.params: dict[str, float] = {}   # PARAM_VALUEs seen: name → value
         self.recorder = recorder    # called with (now_s, bytes) for every message in and out
         if signing_key is not None:
             self._enable_signing(signing_key, signing_time)
@@ -273,6 +274,9 @@ class ArduPilotLink:
             self._on_heartbeat(msg, now_s)
         elif kind == "COMMAND_ACK":
             self._on_ack(msg, now_s)
+        elif kind == "PARAM_VALUE":
+            name = msg.param_id.decode() if isinstance(msg.param_id, bytes) else msg.param_id
+            self.params[name.rstrip("\x00")] = float(msg.param_value)
         elif self.origin is None and (origin := origin_from(msg)) is not None:
             self.origin = origin
         accepted = []

@@ -10,6 +10,8 @@ This module owns the command objects the companion's core returns (:class:`SetMo
 * Takeoff → MAV_CMD_NAV_TAKEOFF (param7 = altitude above home, m) — GUIDED, armed;
 * PositionTarget → SET_POSITION_TARGET_LOCAL_NED, MAV_FRAME_LOCAL_NED, position + velocity +
   acceleration + yaw (yaw rate ignored);
+* ParamRead → PARAM_REQUEST_READ by name; ParamSet → PARAM_SET (the autopilot echoes
+  PARAM_VALUE, which :class:`~companion.link.ArduPilotLink` keeps in ``params``);
 * AttitudeTarget → SET_ATTITUDE_TARGET with the attitude quaternion (body rates ignored) and
   thrust: normalised thrust in [0, 1] when GUID_OPTIONS bit 3 is set, else ArduCopter reads
   it as a climb rate (0.5 = hold).
@@ -74,7 +76,21 @@ class AttitudeTarget:
     thrust: float
 
 
-Command = Union[SetMode, Arm, Takeoff, PositionTarget, AttitudeTarget]
+@dataclass(frozen=True)
+class ParamRead:
+    name: str
+
+
+@dataclass(frozen=True)
+class ParamSet:
+    """Set parameter ``name``; ``integer`` selects MAV_PARAM_TYPE_INT32 (else REAL32)."""
+
+    name: str
+    value: float
+    integer: bool = False
+
+
+Command = Union[SetMode, Arm, Takeoff, PositionTarget, AttitudeTarget, ParamRead, ParamSet]
 
 
 def _finite(command: Command, *values: float) -> None:
@@ -102,6 +118,14 @@ def encode(command: Command, target_system: int, target_component: int,
         _finite(command, command.altitude_m)
         return mavlink.MAVLink_command_long_message(
             ts, tc, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, command.altitude_m)
+    if isinstance(command, ParamRead):
+        return mavlink.MAVLink_param_request_read_message(ts, tc, command.name.encode(), -1)
+    if isinstance(command, ParamSet):
+        _finite(command, command.value)
+        kind = (mavlink.MAV_PARAM_TYPE_INT32 if command.integer
+                else mavlink.MAV_PARAM_TYPE_REAL32)
+        return mavlink.MAVLink_param_set_message(ts, tc, command.name.encode(),
+                                                 float(command.value), kind)
     if isinstance(command, PositionTarget):
         values = (*command.position_ned, *command.velocity_ned, *command.acceleration_ned,
                   command.yaw_rad)
