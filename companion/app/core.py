@@ -84,6 +84,7 @@ class CoreConfig:
     fallback_mode: str = "LAND"        # LAND, BRAKE or LOITER
     takeoff_reached: float = 0.95      # fraction of the take-off altitude that ends the climb
     perception_settle_s: float = 5.0   # branches converge before the detector runs
+    param_wait_s: float = 3.0          # how long to wait for COMPASS_DEC before doing without
 
     def __post_init__(self) -> None:
         if self.fallback_mode not in COPTER_MODES:
@@ -150,7 +151,7 @@ class Companion:
         if samples:
             self._sample_clock = max(self._sample_clock, max(s.t for s in samples))
         samples = self._received(samples)
-        if self.perception is None and not self._start_perception(samples):
+        if self.perception is None and not self._start_perception(samples, t, result):
             return result
         assert self.perception is not None
         self._force_software_faults(t)
@@ -167,13 +168,23 @@ class Companion:
             return list(samples)
         return [f for s in samples if (f := self.reception.apply(s)) is not None]
 
-    def _start_perception(self, samples: Sequence[Sample]) -> bool:
+    def _start_perception(self, samples: Sequence[Sample], t: float,
+                          result: StepResult) -> bool:
+        """Start perception once the origin, a GPS1 fix, a compass sample and the autopilot's
+        COMPASS_DEC (asked for; after ``param_wait_s`` without an answer, the constructor's
+        declination) are known."""
         self._mag = self._mag or next((s for s in samples if isinstance(s, MagSample)
                                        and s.instance == 0), None)
         gps = next((s for s in samples if isinstance(s, GpsSample) and s.instance == 0), None)
+        declination = self._params.get("COMPASS_DEC")
+        if declination is None and t - self._phase_since < self.config.param_wait_s:
+            self._retry(result, t, "declination", ParamRead("COMPASS_DEC"))
+            return False
         origin = self._origin
         if origin is None or gps is None or self._mag is None:
             return False
+        if declination is not None:
+            self.declination_rad = declination
         geo = GeoOrigin(origin.lat_deg, origin.lon_deg, origin.alt_m, self.declination_rad)
         scenario = self.scenario
         self.perception = Perception(

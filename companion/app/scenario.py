@@ -97,7 +97,8 @@ def scenario_path(name_or_path: str | Path) -> Path:
     return scenarios_dir() / f"{name_or_path}.toml"
 
 
-def _trajectory(t: ConfigTable, altitude_m: float) -> Trajectory:
+def trajectory_from_table(t: ConfigTable, altitude_m: float) -> Trajectory:
+    """The trajectory of a scenario's ``[trajectory]`` table (README), at ``altitude_m``."""
     kind = t.string("kind", TRAJECTORIES)
     yaw = math.radians(t.number("yaw_deg", -360, 360, default=0.0))
     start_s = t.number("start_s", 0, 3600, default=0.0)
@@ -185,7 +186,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         perception=root.string("perception", default="default"),
         takeoff_altitude_m=altitude,
         settle_s=settle,
-        trajectory=_trajectory(root.section("trajectory"), altitude),
+        trajectory=trajectory_from_table(root.section("trajectory"), altitude),
         companion_faults=_faults(root, "faults"),
         vehicle_faults=_faults(root, "vehicle_faults"),
         wind=wind,

@@ -98,7 +98,9 @@ class SimVehicle:
         self.system_id = system_id
         overrides: dict[str, float] = {"SYSID_THISMAV": system_id,
                                        "FRAME_CLASS": vehicle.servo_map.frame_class,
-                                       "FRAME_TYPE": vehicle.servo_map.frame_type}
+                                       "FRAME_TYPE": vehicle.servo_map.frame_type,
+                                       "COMPASS_DEC": math.radians(
+                                           world.sensors.config.origin.declination_deg)}
         for path in default_parm_files() if parm_files is None else parm_files:
             overrides.update(read_parm_file(path))
         self.params = ParamStore.load(overrides=overrides)
