@@ -14,7 +14,6 @@ scenario's checks.
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -23,9 +22,10 @@ import numpy as np
 
 from companion.app.attitude_pilot import AttitudePilot
 from companion.app.core import Companion, CoreConfig, Phase
-from companion.app.run_dir import RunDirectory, perception_row
+from companion.app.live import streams_for
+from companion.app.run_dir import RunDirectory
 from companion.app.scenario import Scenario
-from companion.app.summary import ErrorLog, build_summary, evaluate_checks
+from companion.app.session import FlightSession
 from companion.link import ArduPilotLink
 from companion.model.frames import euler_from_quat
 from companion.model.params import load_named_vehicle
@@ -35,11 +35,6 @@ from sitl.vehicle.vehicle import SimVehicle
 from sitl.wind import load_wind
 from sitl.world import World
 
-#: the streams the companion asks for (Hz): duplicated IMUs/compasses, GPS, rangefinders,
-#: motor outputs and ESC telemetry
-STREAMS = {"RAW_IMU": 50, "SCALED_IMU2": 50, "GPS_RAW_INT": 5, "GPS2_RAW": 5,
-           "DISTANCE_SENSOR": 20, "SERVO_OUTPUT_RAW": 25, "ESC_TELEMETRY_1_TO_4": 10,
-           "ESC_TELEMETRY_5_TO_8": 10}
 TAKEOFF_TIMEOUT_S = 60.0       # waiting, arming and climbing must finish within this
 LAND_TIMEOUT_S = 30.0          # after the mission, the vehicle must be down within this
 
@@ -57,12 +52,15 @@ class RunResult:
 
 def run_scenario(scenario: Scenario, out_dir: str | Path, seed: int | None = None, *,
                  controller_factory: Callable | None = None,
-                 core_config: CoreConfig = CoreConfig()) -> RunResult:
+                 core_config: CoreConfig = CoreConfig(),
+                 signing_key: bytes | None = None) -> RunResult:
     """Fly ``scenario`` in lockstep with ``seed`` (default: the scenario's); write ``out_dir``.
 
     Controllers other than ``ardupilot`` fly through :class:`~companion.app.attitude_pilot.AttitudePilot`
     (SET_ATTITUDE_TARGET), built by ``controller_factory(vehicle, scenario)`` (default: the
-    scenario's controller with ``configs/control/default.toml``).
+    scenario's controller with ``configs/control/default.toml``). ``signing_key``: the companion
+    gives it to the vehicle with SETUP_SIGNING and signs everything; the vehicle then refuses
+    unsigned commands.
     """
     seed = scenario.seed if seed is None else seed
     vehicle = load_named_vehicle(scenario.vehicle)
@@ -73,65 +71,34 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, seed: int | None = Non
     lockstep = LockstepLink(sim)
     run = RunDirectory(out_dir)
     link = ArduPilotLink(lockstep, servo_map=vehicle.servo_map, recorder=run.tlog)
-    link.request_streams({k: v for k, v in STREAMS.items()
-                          if vehicle.n_motors > 4 or not k.endswith("5_TO_8")})
+    if signing_key is not None:
+        link.setup_signing(signing_key)      # SETUP_SIGNING; from then on both sides sign
+    link.request_streams(streams_for(vehicle.n_motors))
     factory = controller_factory or (lambda v, s: AttitudePilot(v, s.controller))
     controller = None if scenario.controller == "ardupilot" else factory(vehicle, scenario)
     core = Companion(vehicle, scenario, config=core_config, controller=controller,
                      declination_rad=math.radians(sensors.origin.declination_deg))
-    errors = ErrorLog()
+    def truth(reference):
+        state = world.truth()
+        return np.asarray(state.position_ned), _truth_columns(state, world)
+
+    session = FlightSession(link, core, run, truth)
     end_t = TAKEOFF_TIMEOUT_S
     injected = False
-    reference = None
     try:
         while lockstep.t < end_t:
             lockstep.step()
-            t = lockstep.t
-            samples = link.poll(t)
-            started = time.perf_counter_ns()
-            result = core.step(samples, t, link.autopilot, link.origin, link.params)
-            errors.cpu_us.append((time.perf_counter_ns() - started) / 1e3)
-            for command in result.commands:
-                link.send_command(command)
-            for event in result.events:
-                run.event(event)
+            session.tick(lockstep.t)
             if core.t0 is not None and not injected:
                 injected = True
                 end_t = core.t0 + scenario.duration_s + LAND_TIMEOUT_S
                 _inject_vehicle_faults(world, scenario, core.t0)
-            reference = result.reference or reference
-            truth = world.truth()
-            for output in result.outputs:
-                row = perception_row(output, core.phase.value)
-                row.update(_truth_columns(truth, world, reference))
-                run.row(row)
-                if core.phase is Phase.MISSION:
-                    errors.voter.append(float(np.linalg.norm(
-                        output.pose[:3] - np.asarray(truth.position_ned))))
-                    if reference is not None:
-                        errors.tracking.append(tuple(np.asarray(truth.position_ned)
-                                                     - reference.position_ned))
-                        errors.control.append(tuple(output.pose[:3] - reference.position_ned))
             if core.phase in (Phase.LAND, Phase.FALLBACK, Phase.LINK_LOST) and not sim.copter.armed:
                 break
+        summary, checks = session.summary(seed=seed, duration_s=lockstep.t,
+                                          landed=not sim.copter.armed)
     finally:
         run.close()
-    first_fault_t = (None if core.t0 is None or scenario.first_fault_s is None
-                     else core.t0 + scenario.first_fault_s)
-    summary = build_summary(
-        scenario=scenario.name, seed=seed, vehicle=scenario.vehicle, duration_s=lockstep.t,
-        events=core.events, first_fault_t=first_fault_t, errors=errors,
-        extra={"controller": scenario.controller, "mission_start_s": core.t0,
-               "first_fault_s": first_fault_t, "landed": not sim.copter.armed,
-               "link": {"rejected": link.rejected, "refused_streams": link.refused,
-                        "bad_frames": link.stats.bad_frames},
-               "perception_rejected_samples": core.perception.rejected if core.perception else 0})
-    checks = evaluate_checks(scenario.checks, summary, first_fault_t)
-    if core.t0 is None:
-        checks.append({"check": "mission started", "passed": False,
-                       "detail": f"still in phase {core.phase.value} after {TAKEOFF_TIMEOUT_S:g} s"})
-    summary["checks"] = checks
-    run.write_json("summary.json", summary)
     return RunResult(summary, checks, Path(out_dir))
 
 
@@ -140,10 +107,8 @@ def _inject_vehicle_faults(world: World, scenario: Scenario, t0: float) -> None:
         world.faults.add(replace(fault, start=fault.start + t0, end=fault.end + t0))
 
 
-def _truth_columns(truth, world: World, reference) -> dict[str, float]:
+def _truth_columns(truth, world: World) -> dict[str, float]:
     n, e, d = truth.position_ned
-    row = {"truth_x": n, "truth_y": e, "truth_z": d, "truth_yaw": euler_from_quat(truth.quaternion)[2],
-           "wind_fx": world.wind_force_ned[0], "wind_fy": world.wind_force_ned[1]}
-    if reference is not None:
-        row.update(dict(zip(("ref_x", "ref_y", "ref_z"), map(float, reference.position_ned))))
-    return row
+    return {"truth_x": n, "truth_y": e, "truth_z": d,
+            "truth_yaw": euler_from_quat(truth.quaternion)[2],
+            "wind_fx": world.wind_force_ned[0], "wind_fy": world.wind_force_ned[1]}

@@ -66,8 +66,17 @@ def _sitl(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"ftc sitl: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    vehicle = load_named_vehicle(args.vehicle)
-    world = World(vehicle, load_sensor_config(default_sensor_config_path()), seed=args.seed)
+    wind = None
+    if args.scenario is not None:
+        from companion.app.scenario import load_scenario
+        from sitl.wind import load_wind
+
+        scenario = load_scenario(args.scenario)
+        args.vehicle = args.vehicle or scenario.vehicle
+        wind = None if scenario.wind is None else load_wind(scenario.wind)
+    vehicle = load_named_vehicle(args.vehicle or "tarot650")
+    world = World(vehicle, load_sensor_config(default_sensor_config_path()), seed=args.seed,
+                  wind=wind)
     sim = SimVehicle(world, parm_files=[*default_parm_files(), *args.parm])
     try:
         server = SitlServer(sim, listen, outs, args.speedup)
@@ -86,21 +95,52 @@ def _sitl(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _signing_key(path: Path | None) -> bytes | None:
+    from companion.link import load_signing_key
+
+    return None if path is None else load_signing_key(path)
+
+
+def _report_run(command: str, name: str, result) -> int:
+    """Print a run's outcome and its checks; the exit code they mean."""
+    summary = result.summary
+    metrics = summary["metrics"]
+    print(f"ftc {command}: {name}: {len(summary['events'])} events, detection latency "
+          f"{metrics['detection_latency_s']} s, false alarms {metrics['false_alarms']}, "
+          f"voted position RMS {metrics['voter_error_rms_m']} m, tracking RMS "
+          f"{metrics['control_rms_m']} m (estimate vs reference)")
+    for check in result.checks:
+        print(f"  [{'pass' if check['passed'] else 'FAIL'}] {check['check']}: {check['detail']}")
+    print(f"ftc {command}: wrote {result.run_dir}")
+    return EXIT_OK if result.passed else EXIT_CHECKS_FAILED
+
+
 def _scenario(args: argparse.Namespace) -> int:
     from companion.app.scenario import load_scenario
     from sitl.scenario_run import run_scenario
 
     scenario = load_scenario(args.file)
-    result = run_scenario(scenario, args.out, args.seed)
-    metrics = result.summary["metrics"]
-    print(f"ftc scenario: {scenario.name} (seed {result.summary['seed']}): "
-          f"{len(result.summary['events'])} events, detection latency "
-          f"{metrics['detection_latency_s']} s, false alarms {metrics['false_alarms']}, "
-          f"voted position RMS {metrics['voter_error_rms_m']} m")
-    for check in result.checks:
-        print(f"  [{'pass' if check['passed'] else 'FAIL'}] {check['check']}: {check['detail']}")
-    print(f"ftc scenario: wrote {result.run_dir}")
-    return EXIT_OK if result.passed else EXIT_CHECKS_FAILED
+    result = run_scenario(scenario, args.out, args.seed,
+                          signing_key=_signing_key(args.signing_key))
+    return _report_run("scenario", f"{scenario.name} (seed {result.summary['seed']})", result)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from companion.app.live import run_live
+    from companion.app.scenario import load_scenario
+    from companion.faults.vocabulary import FaultError
+
+    scenario = load_scenario(args.scenario)
+    try:
+        result = run_live(args.connect, scenario, args.out,
+                          signing_key=_signing_key(args.signing_key),
+                          allow_vehicle_faults=args.allow_vehicle_faults,
+                          max_duration_s=args.max_duration,
+                          status=lambda line: print(f"ftc run: {line}", flush=True))
+    except (PermissionError, FaultError, ValueError) as exc:
+        print(f"ftc run: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    return _report_run("run", scenario.name, result)
 
 
 def _reproduce(args: argparse.Namespace) -> int:
@@ -135,8 +175,12 @@ def build_parser() -> argparse.ArgumentParser:
                     "(one client at a time, like ArduPilot SITL's port 5760) and on UDP outputs. "
                     "MAVProxy, QGroundControl, MAVSDK and `ftc run` connect to it as to "
                     "ArduPilot SITL.")
-    sitl.add_argument("--vehicle", default="tarot650", choices=VEHICLES,
-                      help="vehicle config (default tarot650)")
+    sitl.add_argument("--vehicle", default=None, choices=VEHICLES,
+                      help="vehicle config (default: the scenario's, else tarot650)")
+    sitl.add_argument("--scenario", default=None, metavar="FILE",
+                      help="fly in this scenario's [wind] (and its vehicle); its faults are "
+                           "injected by `ftc run --scenario FILE --allow-vehicle-faults` through "
+                           "SIM_* parameters, as against ArduPilot SITL")
     sitl.add_argument("--listen", default="tcp:127.0.0.1:5760",
                       help="TCP listener, tcp:HOST:PORT (default tcp:127.0.0.1:5760, loopback only)")
     sitl.add_argument("--out", action="append", default=[], metavar="udp:HOST:PORT",
@@ -175,7 +219,35 @@ def build_parser() -> argparse.ArgumentParser:
     scenario.add_argument("--out", type=Path, required=True, metavar="DIR", help="run directory to write")
     scenario.add_argument("--seed", type=int, default=None,
                           help="world seed (default: the scenario's `seed`, else 1)")
+    scenario.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
+                          help="MAVLink 2 signing key (32 bytes, 64 hex digits or a passphrase): "
+                               "the companion gives it to the vehicle with SETUP_SIGNING and "
+                               "signs everything; the vehicle then refuses unsigned commands")
     scenario.set_defaults(handler=_scenario)
+
+    run = commands.add_parser(
+        "run", help="fly a scenario live over MAVLink (ArduPilot, ArduPilot SITL or ftc sitl)",
+        description="Fly a scenario live: connect to the autopilot, ask for its sensor streams, "
+                    "set GUIDED, arm, take off, fly the trajectory with the scenario's controller "
+                    "on the fault-tolerant perception's voted state, land. Writes the same run "
+                    "directory as a lockstep run. On a lost link the companion stops its "
+                    "setpoints and the vehicle's own failsafe takes over. Exit 1 when the "
+                    "scenario's checks fail, 2 on a usage or config error.")
+    run.add_argument("--connect", required=True, metavar="URL",
+                     help="udp:HOST:PORT (listen), udpout:HOST:PORT, tcp:HOST:PORT, "
+                          "/dev/DEVICE[,BAUD] — e.g. tcp:127.0.0.1:5760 for ftc sitl / SITL")
+    run.add_argument("--scenario", required=True, metavar="FILE",
+                     help="scenario file or name in configs/scenarios/")
+    run.add_argument("--out", type=Path, required=True, metavar="DIR", help="run directory to write")
+    run.add_argument("--signing-key", type=Path, default=None, metavar="FILE",
+                     help="sign with this MAVLink 2 key from the start (the autopilot already "
+                          "has it, e.g. set with MAVProxy's `signing setup`)")
+    run.add_argument("--allow-vehicle-faults", action="store_true",
+                     help="inject the scenario's [[vehicle_faults]] through SIM_* parameters "
+                          "(only simulators have them; refused without this flag)")
+    run.add_argument("--max-duration", type=float, default=600.0, metavar="S",
+                     help="stop after this many seconds whatever happens (default 600)")
+    run.set_defaults(handler=_run)
 
     reproduce = commands.add_parser(
         "reproduce", help="re-run the thesis's experiments and write tables and plots",

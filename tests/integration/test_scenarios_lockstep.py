@@ -98,3 +98,20 @@ def test_run_directory_holds_the_whole_flight(tmp_path) -> None:
     assert events == summary["events"] and events
     rows = _rows(tmp_path)
     assert {"takeoff", "mission", "land"} <= {r["phase"] for r in rows}
+
+
+def test_signed_run_flies_with_every_message_signed(tmp_path) -> None:
+    """--signing-key: SETUP_SIGNING first, then both sides sign every frame (incompat flag
+    bit 0) and the vehicle, which now refuses unsigned commands, still flies the mission."""
+    key = bytes(range(32))
+    result = run_scenario(load_scenario("perception_lidar_offset"), tmp_path, seed=6,
+                          signing_key=key)
+    assert result.passed and result.summary["link"]["signed"]
+    log = mavutil.mavlink_connection(str(tmp_path / "flight.tlog"))
+    first = log.recv_match()
+    assert first.get_type() == "SETUP_SIGNING"
+    unsigned = 0
+    while (msg := log.recv_match()) is not None:
+        buf = msg.get_msgbuf()
+        unsigned += not (buf[0] == 0xFD and buf[2] & 1)
+    assert unsigned == 0

@@ -1,0 +1,145 @@
+"""``ftc run --connect URL --scenario FILE``: a scenario flown live (DESIGN.md "Three ways").
+
+This module owns :func:`run_live`: the companion against a real-time MAVLink link — ArduPilot
+(SITL or an aircraft) or ``ftc sitl`` — on a monotonic clock, with the same core and the same
+run directory as a lockstep run. The scenario's ``[[vehicle_faults]]`` are injected through the
+vehicle's ``SIM_*`` parameters (:mod:`companion.faults.sim_params`; refused unless
+``allow_vehicle_faults``: a real aircraft has no SIM_* and must not be sent any), its
+``[[faults]]`` by the companion; its ``[wind]`` is the simulator's business (``ftc sitl
+--scenario``). The run ends once the vehicle has landed and disarmed, ``link_timeout_s`` after a
+lost link, after ``max_duration_s``, or on Ctrl-C — the run directory is complete in every case.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from companion.app.attitude_pilot import AttitudePilot
+from companion.app.core import Companion, CoreConfig, Phase
+from companion.app.run_dir import RunDirectory
+from companion.app.scenario import Scenario
+from companion.app.session import FlightSession
+from companion.faults.sim_params import check_supported, sim_params_at
+from companion.link import ArduPilotLink, signing_timestamp
+from companion.link.commands import ParamSet
+from companion.model.params import load_named_vehicle
+
+#: the streams the companion asks for (Hz)
+STREAMS = {"RAW_IMU": 50, "SCALED_IMU2": 50, "GPS_RAW_INT": 5, "GPS2_RAW": 5,
+           "DISTANCE_SENSOR": 20, "SERVO_OUTPUT_RAW": 25, "ESC_TELEMETRY_1_TO_4": 10,
+           "ESC_TELEMETRY_5_TO_8": 10}
+_INTEGER_PARAMS = ("_FAIL_MSK", "SIM_ENGINE_FAIL", "_ENABLE", "_FAIL")
+
+
+def streams_for(n_motors: int) -> dict[str, float]:
+    """:data:`STREAMS` without ESC_TELEMETRY_5_TO_8 for vehicles of four motors or fewer."""
+    return {k: v for k, v in STREAMS.items() if n_motors > 4 or not k.endswith("5_TO_8")}
+
+
+@dataclass
+class LiveResult:
+    summary: dict
+    checks: list[dict]
+    run_dir: Path
+
+    @property
+    def passed(self) -> bool:
+        return all(c["passed"] for c in self.checks)
+
+
+class VehicleFaultInjector:
+    """Sends PARAM_SET for each SIM_* value the active vehicle faults change (τ = scenario
+    time); neutral values are assumed at the start and restored at the end."""
+
+    def __init__(self, scenario: Scenario, servo_map, origin) -> None:
+        self.faults = scenario.vehicle_faults
+        self.servo_map = servo_map
+        self.origin = origin
+        self.sent = sim_params_at((), None, (0.0, 0.0, 0.0), servo_map)   # the neutral values
+
+    def commands(self, tau: float | None) -> list[ParamSet]:
+        wanted = sim_params_at(self.faults if tau is not None else (), tau, self.origin,
+                               self.servo_map)
+        changed = [ParamSet(name, value, name.endswith(_INTEGER_PARAMS))
+                   for name, value in wanted.items() if self.sent.get(name) != value]
+        self.sent.update(wanted)
+        return changed
+
+
+def run_live(url: str, scenario: Scenario, out_dir: str | Path, *,
+             signing_key: bytes | None = None, allow_vehicle_faults: bool = False,
+             core_config: CoreConfig = CoreConfig(), max_duration_s: float = 600.0,
+             clock: Callable[[], float] = time.monotonic,
+             sleep: Callable[[float], None] = time.sleep, period_s: float = 0.0025,
+             status: Callable[[str], None] | None = None) -> LiveResult:
+    """Fly ``scenario`` over ``url`` (module docstring); ``signing_key``: sign from the start
+    (the autopilot already has the key). Raises FaultError before connecting when a vehicle
+    fault has no SIM_* parameter, PermissionError when vehicle faults are not allowed."""
+    vehicle = load_named_vehicle(scenario.vehicle)
+    if scenario.vehicle_faults:
+        if not allow_vehicle_faults:
+            raise PermissionError(f"{scenario.source}: [[vehicle_faults]] are injected through "
+                                  "SIM_* parameters, which only simulators have; pass "
+                                  "--allow-vehicle-faults against ArduPilot SITL or ftc sitl")
+        check_supported(scenario.vehicle_faults, vehicle.servo_map)
+    run = RunDirectory(out_dir, epoch_unix_s=time.time())
+    link = ArduPilotLink(url, servo_map=vehicle.servo_map, recorder=run.tlog,
+                         signing_key=signing_key,
+                         signing_time=signing_timestamp(time.time()) if signing_key else 0)
+    link.request_streams(streams_for(vehicle.n_motors))
+    controller = None if scenario.controller == "ardupilot" else AttitudePilot(
+        vehicle, scenario.controller)
+    core = Companion(vehicle, scenario, config=core_config, controller=controller)
+    session = FlightSession(link, core, run)
+    injector: VehicleFaultInjector | None = None
+    start = clock()
+    t = 0.0
+    lost_at: float | None = None
+    phase = core.phase
+    try:
+        while t < max_duration_s:
+            t = clock() - start
+            session.tick(t)
+            if core.phase is not phase and status is not None:
+                status(f"{t:7.2f} s  {core.phase.value}")
+            phase = core.phase
+            if core.t0 is not None and link.origin is not None and scenario.vehicle_faults:
+                injector = injector or VehicleFaultInjector(
+                    scenario, vehicle.servo_map,
+                    (link.origin.lat_deg, link.origin.lon_deg, link.origin.alt_m))
+                live = core.phase in (Phase.MISSION, Phase.LAND)
+                for command in injector.commands(t - core.t0 if live else None):
+                    link.send_command(command)
+            autopilot = link.autopilot
+            if core.phase is Phase.LAND and autopilot is not None and not autopilot.armed:
+                break
+            if core.phase is Phase.LINK_LOST:
+                lost_at = t if lost_at is None else lost_at
+                if t - lost_at > core_config.link_timeout_s:
+                    break
+            sleep(period_s)
+    except KeyboardInterrupt:
+        event = {"t": round(t, 4), "kind": "link_lost", "branch": None, "fault": None,
+                 "sensor": None, "detail": "interrupted by the operator: setpoints stopped"}
+        core.events.append(event)
+        run.event(event)
+    finally:
+        if injector is not None:
+            for command in injector.commands(None):       # restore the neutral values
+                link.send_command(command)
+        try:
+            autopilot = link.autopilot
+            summary, checks = session.summary(
+                seed=None, duration_s=t,
+                landed=autopilot is not None and not autopilot.armed,
+                extra={"connect": url, "wall_clock": True,
+                       "max_duration_s": max_duration_s if math.isfinite(max_duration_s)
+                       else None})
+        finally:
+            run.close()
+            link.close()
+    return LiveResult(summary, checks, Path(out_dir))

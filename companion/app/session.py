@@ -1,0 +1,99 @@
+"""One flight's loop body, shared by lockstep (``ftc scenario``) and live (``ftc run``) runs.
+
+This module owns :class:`FlightSession`: each :meth:`FlightSession.tick` polls the link, steps
+the :class:`~companion.app.core.Companion`, sends its commands, and records the run — events
+and one time-series row per perception cycle into the :class:`~companion.app.run_dir.RunDirectory`,
+errors and CPU per step into an :class:`~companion.app.summary.ErrorLog`. Where a truth is
+available (the simulator's, in lockstep) ``truth`` supplies it per tick; live there is none, and
+only the control error (voted estimate vs reference) is measured. :meth:`FlightSession.summary`
+builds ``summary.json`` and evaluates the scenario's checks.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+
+from companion.app.core import Companion, Phase, StepResult
+from companion.app.run_dir import RunDirectory, perception_row
+from companion.app.summary import ErrorLog, build_summary, evaluate_checks
+from companion.control.reference import Reference
+from companion.link import ArduPilotLink
+
+#: truth(reference) → (true NED position, extra time-series columns), or None
+Truth = Callable[[Reference | None], tuple[np.ndarray, Mapping[str, Any]]]
+
+
+class FlightSession:
+    """``core`` flying over ``link``, recorded in ``run`` (module docstring)."""
+
+    def __init__(self, link: ArduPilotLink, core: Companion, run: RunDirectory,
+                 truth: Truth | None = None) -> None:
+        self.link, self.core, self.run, self.truth = link, core, run, truth
+        self.errors = ErrorLog()
+        self.reference: Reference | None = None
+
+    def tick(self, t: float) -> StepResult:
+        """One pass at run time ``t`` (s)."""
+        link, core = self.link, self.core
+        samples = link.poll(t)
+        started = time.perf_counter_ns()
+        result = core.step(samples, t, link.autopilot, link.origin, link.params)
+        self.errors.cpu_us.append((time.perf_counter_ns() - started) / 1e3)
+        for command in result.commands:
+            link.send_command(command)
+        for event in result.events:
+            self.run.event(event)
+        self.reference = result.reference or self.reference
+        if result.outputs:
+            self._record(result)
+        return result
+
+    def _record(self, result: StepResult) -> None:
+        reference, errors = self.reference, self.errors
+        truth, columns = (None, {}) if self.truth is None else self.truth(reference)
+        wind = getattr(self.core.controller, "wind_estimate_n", None)
+        mission = self.core.phase is Phase.MISSION
+        for output in result.outputs:
+            row = perception_row(output, self.core.phase.value)
+            row.update(columns)
+            if reference is not None:
+                row.update(zip(("ref_x", "ref_y", "ref_z"), map(float, reference.position_ned)))
+            if wind is not None:
+                row.update({"wind_est_fx": float(wind[0]), "wind_est_fy": float(wind[1])})
+            self.run.row(row)
+            if not mission:
+                continue
+            if truth is not None:
+                errors.voter.append(float(np.linalg.norm(output.pose[:3] - truth)))
+            if reference is not None:
+                errors.control.append(tuple(output.pose[:3] - reference.position_ned))
+                if truth is not None:
+                    errors.tracking.append(tuple(truth - reference.position_ned))
+
+    def summary(self, *, seed: int | None, duration_s: float, landed: bool,
+                extra: Mapping[str, Any] | None = None) -> tuple[dict, list[dict]]:
+        """(summary.json, checks) of the run so far; also writes ``summary.json``."""
+        core, scenario, link = self.core, self.core.scenario, self.link
+        first_fault_t = (None if core.t0 is None or scenario.first_fault_s is None
+                         else core.t0 + scenario.first_fault_s)
+        summary = build_summary(
+            scenario=scenario.name, seed=seed, vehicle=scenario.vehicle, duration_s=duration_s,
+            events=core.events, first_fault_t=first_fault_t, errors=self.errors,
+            extra={"controller": scenario.controller, "mission_start_s": core.t0,
+                   "first_fault_s": first_fault_t, "landed": landed,
+                   "link": {"rejected": link.rejected, "refused_streams": link.refused,
+                            "bad_frames": link.stats.bad_frames, "signed": link.signing},
+                   "perception_rejected_samples": (core.perception.rejected
+                                                   if core.perception else 0),
+                   **(extra or {})})
+        checks = evaluate_checks(scenario.checks, summary, first_fault_t)
+        if core.t0 is None:
+            checks.append({"check": "mission started", "passed": False,
+                           "detail": f"ended in phase {core.phase.value}"})
+        summary["checks"] = checks
+        self.run.write_json("summary.json", summary)
+        return summary, checks
