@@ -53,14 +53,16 @@ class RunResult:
 def run_scenario(scenario: Scenario, out_dir: str | Path, seed: int | None = None, *,
                  controller_factory: Callable | None = None,
                  core_config: CoreConfig = CoreConfig(),
-                 signing_key: bytes | None = None) -> RunResult:
+                 signing_key: bytes | None = None,
+                 observer: Callable[[FlightSession, World], None] | None = None) -> RunResult:
     """Fly ``scenario`` in lockstep with ``seed`` (default: the scenario's); write ``out_dir``.
 
     Controllers other than ``ardupilot`` fly through :class:`~companion.app.attitude_pilot.AttitudePilot`
     (SET_ATTITUDE_TARGET), built by ``controller_factory(vehicle, scenario)`` (default: the
     scenario's controller with ``configs/control/default.toml``). ``signing_key``: the companion
     gives it to the vehicle with SETUP_SIGNING and signs everything; the vehicle then refuses
-    unsigned commands.
+    unsigned commands. ``observer(session, world)`` is called after every step (the demo's
+    dashboard and real-time pacing).
     """
     seed = scenario.seed if seed is None else seed
     vehicle = load_named_vehicle(scenario.vehicle)
@@ -89,6 +91,8 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, seed: int | None = Non
         while lockstep.t < end_t:
             lockstep.step()
             session.tick(lockstep.t)
+            if observer is not None:
+                observer(session, world)
             if core.t0 is not None and not injected:
                 injected = True
                 end_t = core.t0 + scenario.duration_s + LAND_TIMEOUT_S

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import time
 from pathlib import Path
 from importlib.metadata import PackageNotFoundError, version
 
@@ -143,6 +144,28 @@ def _run(args: argparse.Namespace) -> int:
     return _report_run("run", scenario.name, result)
 
 
+def _demo(args: argparse.Namespace) -> int:
+    from sitl.demo import run_demo
+
+    started = time.monotonic()
+    result, report = run_demo(args.out, realtime=args.realtime)
+    code = _report_run("demo", "U-path in wind, GPS1 jump, lidar1 offset", result)
+    print(f"ftc demo: {time.monotonic() - started:.1f} s wall; the report: {report}")
+    return code
+
+
+def _report(args: argparse.Namespace) -> int:
+    from companion.app.report import write_report
+
+    try:
+        report = write_report(args.run_dir)
+    except FileNotFoundError as exc:
+        print(f"ftc report: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    print(f"ftc report: wrote {report}")
+    return EXIT_OK
+
+
 def _reproduce(args: argparse.Namespace) -> int:
     from sitl.reproduce_perception import SCENARIOS, reproduce_perception
 
@@ -248,6 +271,26 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--max-duration", type=float, default=600.0, metavar="S",
                      help="stop after this many seconds whatever happens (default 600)")
     run.set_defaults(handler=_run)
+
+    demo = commands.add_parser(
+        "demo", help="watch a fault-tolerant flight: simulator + companion, GPS and lidar faults",
+        description="Fly the demo scenario (configs/scenarios/demo.toml) in lockstep on the "
+                    "Tarot 650: take-off, the U-path in 3 m/s wind flown by the observer-based "
+                    "STA through SET_ATTITUDE_TARGET, a 5 m GPS1 jump and later a lidar1 offset "
+                    "detected, identified and recovered — on a live dashboard — then landing. "
+                    "Writes the run directory and its report. No ArduPilot, no network.")
+    demo.add_argument("--out", type=Path, default=Path("runs/demo"), metavar="DIR",
+                      help="run directory to write (default runs/demo)")
+    demo.add_argument("--realtime", action="store_true",
+                      help="pace the simulation to the wall clock (default: as fast as it goes)")
+    demo.set_defaults(handler=_demo)
+
+    report = commands.add_parser(
+        "report", help="(re)draw a run directory's plots and report.md",
+        description="Read a run directory's summary.json and timeseries.csv and write its PNG "
+                    "figures (thesis style) and report.md.")
+    report.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="a run directory")
+    report.set_defaults(handler=_report)
 
     reproduce = commands.add_parser(
         "reproduce", help="re-run the thesis's experiments and write tables and plots",

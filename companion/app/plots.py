@@ -99,6 +99,37 @@ def plot_perception_run(run_dir: str | Path, title: str,
     return written
 
 
+def plot_tracking(run_dir: str | Path, title: str) -> list[Path]:
+    """Write ``tracking.png`` (the truth — or the vote, live — against the reference, per axis)
+    and, when the series has the wind observer's estimate, ``wind.png`` (thesis Fig 4.2/4.4)."""
+    run_dir = Path(run_dir)
+    s = read_series(run_dir)
+    if "t" not in s or np.all(np.isnan(s["ref_x"])):
+        return []
+    source = "truth" if not np.all(np.isnan(s["truth_x"])) else "voted"
+    t = s["t"]
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    for ax, axis in zip(axes, ("x", "y", "z")):
+        ax.plot(t, s[f"ref_{axis}"], "k--", lw=1, label="reference")
+        ax.plot(t, s[f"{source}_{axis}"], color="tab:blue", lw=1, label=source)
+        ax.set_ylabel(f"{axis} NED (m)")
+    axes[0].legend(fontsize=8)
+    axes[0].set_title(f"{title}: tracking")
+    axes[-1].set_xlabel("time (s)")
+    written = [_save(fig, run_dir / "tracking.png")]
+    if "wind_est_fx" in s and not np.all(np.isnan(s["wind_est_fx"])):
+        fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+        for ax, axis in zip(axes, ("x", "y")):
+            ax.plot(t, s[f"wind_est_f{axis}"], color="tab:purple", lw=1, label="observer")
+            ax.plot(t, s[f"wind_f{axis}"], "k--", lw=1, label="direct force (simulator)")
+            ax.set_ylabel(f"F{axis} (N)")
+        axes[0].legend(fontsize=8)
+        axes[0].set_title(f"{title}: wind-force estimate")
+        axes[-1].set_xlabel("time (s)")
+        written.append(_save(fig, run_dir / "wind.png"))
+    return written
+
+
 def _save(fig, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -35,10 +35,13 @@ class FlightSession:
         self.link, self.core, self.run, self.truth = link, core, run, truth
         self.errors = ErrorLog()
         self.reference: Reference | None = None
+        self.last_output = None     # the latest PerceptionOutput
+        self.t = 0.0
 
     def tick(self, t: float) -> StepResult:
         """One pass at run time ``t`` (s)."""
         link, core = self.link, self.core
+        self.t = t
         samples = link.poll(t)
         started = time.perf_counter_ns()
         result = core.step(samples, t, link.autopilot, link.origin, link.params)
@@ -49,6 +52,7 @@ class FlightSession:
             self.run.event(event)
         self.reference = result.reference or self.reference
         if result.outputs:
+            self.last_output = result.outputs[-1]
             self._record(result)
         return result
 

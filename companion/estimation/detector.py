@@ -183,6 +183,10 @@ class FaultDetector:
         self._episode: str | None = None  # quantity of the undetermined detection
 
     @property
+    def config(self) -> DetectorConfig:
+        return self._config
+
+    @property
     def filtered_residuals(self) -> dict[str, float]:
         """Magnitude of each (filtered) residual, SI; NaN before its first sample."""
         return {

@@ -203,6 +203,11 @@ class Watchdog:
             return WatchdogEvent(now, stream, False)
         return None
 
+    @property
+    def streams(self) -> tuple[str, ...]:
+        """The streams watched so far (first accepted sample seen)."""
+        return tuple(self._last)
+
     def check(self, now: float) -> list[WatchdogEvent]:
         """The streams that went stale by ``now`` (each reported once per outage)."""
         events = []

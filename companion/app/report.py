@@ -1,0 +1,63 @@
+"""``ftc report RUN_DIR``: the plots and ``report.md`` of a run directory, from its files alone.
+
+This module owns :func:`write_report`: from ``summary.json`` and ``timeseries.csv`` (any run:
+lockstep, live or the demo) it (re)draws the perception figures of :mod:`companion.app.plots`,
+the trajectory against its reference and, when the controller had one, the wind observer's
+estimate against the simulator's force, and writes ``report.md``: the metrics, the scenario's
+checks, the events, the figures.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from companion.app.plots import plot_perception_run, plot_tracking, read_series
+
+
+def _fault_windows(summary: dict, series: dict) -> list[tuple[float, float]]:
+    start = summary.get("first_fault_s")
+    if start is None:
+        return []
+    end = float(np.nanmax(series["t"])) if len(series.get("t", ())) else start
+    return [(start, end)]
+
+
+def write_report(run_dir: str | Path) -> Path:
+    """Write the figures and ``report.md`` into ``run_dir``; return the report's path.
+    Raises FileNotFoundError naming the missing file when ``run_dir`` is not a run directory."""
+    run_dir = Path(run_dir)
+    for name in ("summary.json", "timeseries.csv"):
+        if not (run_dir / name).is_file():
+            raise FileNotFoundError(f"{run_dir / name}: not a run directory (no {name})")
+    summary = json.loads((run_dir / "summary.json").read_text())
+    series = read_series(run_dir)
+    title = summary.get("scenario", run_dir.name)
+    figures = plot_perception_run(run_dir, title, _fault_windows(summary, series))
+    figures += plot_tracking(run_dir, title)
+    metrics = summary["metrics"]
+    lines = [f"# Run report: {title}", "",
+             f"Vehicle {summary.get('vehicle')}, seed {summary.get('seed')}, controller "
+             f"{summary.get('controller')}, {summary.get('duration_s')} s "
+             f"(mission from {summary.get('mission_start_s')} s, first fault at "
+             f"{summary.get('first_fault_s')} s).", "",
+             "| metric | value |", "|---|---|"]
+    for key in ("detection_latency_s", "identification_latency_s", "false_alarms",
+                "voter_error_rms_m", "voter_error_max_m", "rms_m", "max_m", "control_rms_m",
+                "cpu_us_per_step"):
+        lines.append(f"| {key} | {metrics.get(key)} |")
+    checks = summary.get("checks", [])
+    if checks:
+        lines += ["", "## Checks", "", "| check | result | detail |", "|---|---|---|"]
+        lines += [f"| {c['check']} | {'pass' if c['passed'] else '**FAIL**'} | {c['detail']} |"
+                  for c in checks]
+    lines += ["", "## Events", "", "| t (s) | kind | branch | fault | sensor | detail |",
+              "|---|---|---|---|---|---|"]
+    lines += [f"| {e['t']:.2f} | {e['kind']} | {e.get('branch') or ''} | {e.get('fault') or ''} "
+              f"| {e.get('sensor') or ''} | {e.get('detail', '')} |" for e in summary["events"]]
+    lines += ["", "## Figures", ""] + [f"![{p.stem}]({p.name})" for p in figures] + [""]
+    report = run_dir / "report.md"
+    report.write_text("\n".join(lines))
+    return report
