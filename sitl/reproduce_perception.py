@@ -21,10 +21,11 @@ from sitl.scenario_run import run_scenario
 
 SCENARIOS = ("perception_gps_offset", "perception_lidar_offset", "perception_sw_altitude",
              "perception_sw_position")
-CONFIGURATIONS = ("default", "thesis")
+#: tables.json key → perception config (configs/perception/NAME.toml)
+CONFIGURATIONS = {"default": "default", "thesis_algorithm": "thesis"}
 #: SPEC §8 (thesis ch6): latency from the injection to detection / identification, s, and what
 #: was identified
-THESIS = {
+THESIS = {name: {"thesis_algorithm": values} for name, values in {
     "perception_gps_offset": {"detection_latency_s": 0.5, "identification_latency_s": 0.5,
                               "identified": "B1 hardware gps1"},
     "perception_lidar_offset": {"detection_latency_s": 1.7, "identification_latency_s": 1.7,
@@ -33,7 +34,7 @@ THESIS = {
                                "identified": "B1 software kf1"},
     "perception_sw_position": {"detection_latency_s": 32.5, "identification_latency_s": None,
                                "identified": "B1 software kf1"},
-}
+}.items()}
 _METRICS = ("detection_latency_s", "identification_latency_s", "false_alarms",
             "voter_error_rms_m")
 
@@ -52,11 +53,11 @@ def reproduce_perception(out_dir: str | Path, seed: int = 1,
     for name in SCENARIOS:
         scenario = load_scenario(name)
         tables[name] = {}
-        for configuration in CONFIGURATIONS:
+        for configuration, config_file in CONFIGURATIONS.items():
             if progress is not None:
-                progress(f"{name} ({configuration} perception)")
+                progress(f"{name} ({configuration})")
             run_dir = out_dir / name / configuration
-            result = run_scenario(replace(scenario, perception=configuration), run_dir, seed)
+            result = run_scenario(replace(scenario, perception=config_file), run_dir, seed)
             summary = result.summary
             row = {k: summary["metrics"][k] for k in _METRICS}
             row["identified"] = _identified(summary)
@@ -84,16 +85,16 @@ def _cell(value) -> str:
 def _markdown(tables: dict, seed: int) -> str:
     lines = [f"# Fault-tolerant perception: thesis ch6 experiments (seed {seed})", "",
              "Latencies in seconds from the fault's injection; `default` = our perception "
-             "(`configs/perception/default.toml`), `thesis` = the thesis's algorithm alone "
-             "(`thesis.toml`). Lockstep simulation of the Tarot 650 over MAVLink; the thesis "
+             "(`configs/perception/default.toml`), `thesis_algorithm` = the thesis's algorithm "
+             "alone (`thesis.toml`), run by us. Lockstep simulation of the Tarot 650 over MAVLink; the thesis "
              "flew (or simulated) with unknown noise, so the comparison is of order and "
              "ordering, not digits.", "",
              "| scenario | source | detected (s) | identified (s) | identified as | false alarms "
              "| voted-position RMS (m) |",
              "|---|---|---|---|---|---|---|"]
     for name in SCENARIOS:
-        thesis = tables["thesis"][name]
-        lines.append(f"| {name} | thesis | {_cell(thesis['detection_latency_s'])} | "
+        thesis = tables["thesis"][name]["thesis_algorithm"]
+        lines.append(f"| {name} | thesis (reported) | {_cell(thesis['detection_latency_s'])} | "
                      f"{_cell(thesis['identification_latency_s'])} | {thesis['identified']} | — | — |")
         for configuration in CONFIGURATIONS:
             row = tables[name][configuration]

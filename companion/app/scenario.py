@@ -171,6 +171,10 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         available = ", ".join(sorted(p.stem for p in scenarios_dir().glob("*.toml")))
         raise ConfigError(str(path), "(file)", f"no such scenario; available: {available}")
     root = load_toml(path)
+    if root.has("ftc"):
+        raise root.error("ftc", "an octorotor FTC scenario: its FTC strategy is the vehicle's "
+                         "own inner loop, flown by sitl/ftc_flight.py — run it with "
+                         "`ftc reproduce ftc`")
     takeoff = root.section("takeoff")
     altitude = takeoff.number("altitude_m", 0.5, 100)
     settle = takeoff.number("settle_s", 0, 120, default=5.0)

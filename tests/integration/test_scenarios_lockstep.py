@@ -29,6 +29,7 @@ FAULT_RUNS = {
     "perception_sw_altitude": ("B1", "software", "kf1"),
     "perception_sw_position": ("B1", "software", "kf1"),
     "perception_gps2_offset": ("B2", "hardware", "gps2"),
+    "perception_sw_altitude_kf2": ("B2", "software", "kf2"),
     "perception_lidar1_stuck": ("B1", "hardware", "lidar1"),
     "perception_gyro1_frozen": ("B1", "hardware", "imu1"),
 }
