@@ -23,11 +23,18 @@ either. The vote runs from the start.
 Faults: the scenario's companion-side faults act from τ = their start — sensor faults on the
 received samples (:class:`~companion.faults.reception.ReceptionFaults`), covariance faults
 forced on KF1/KF2. Safety: if the autopilot's HEARTBEAT is older than ``link_timeout_s`` the
-core sends nothing more and records ``link_lost`` (the vehicle's own failsafe takes over); if
+core records ``link_lost``, sends the ``fallback_mode`` once (the uplink may still work) and
+nothing after it (the vehicle's own failsafe takes over); if
 perception loses every trusted Kalman branch or its vote stays in alarm for
 ``unusable_after_s``, it stops sending setpoints, commands the ``fallback_mode`` and records
 ``fallback``. Every event is a ``summary.json`` event (DESIGN.md "Contracts"), stamped with
 the run time ``t`` (the scenario's τ = 0 is :attr:`Companion.t0`).
+
+**Monitor mode** (``monitor=True``, for ``ftc console``): after WAIT the core enters MONITOR
+(τ = 0 there) and never commands anything, not even on a lost link — the operator flies. The
+detector runs while the autopilot is armed and the voted altitude is at least
+``monitor_altitude_m`` (the rangefinders read); companion-side faults come live from the
+operator through :meth:`Companion.add_fault` / :meth:`Companion.remove_fault`.
 """
 
 from __future__ import annotations
@@ -45,7 +52,7 @@ from companion.estimation.branch_filter import GeoOrigin
 from companion.estimation.filter_config import load_named_filter_config
 from companion.estimation.perception import Perception, PerceptionOutput
 from companion.estimation.perception_config import load_named_perception_config
-from companion.faults import FaultSchedule
+from companion.faults import Fault, FaultSchedule
 from companion.faults.reception import ReceptionFaults
 from companion.link.ardupilot import AutopilotState
 from companion.link.commands import (
@@ -58,6 +65,8 @@ from companion.samples import GpsSample, MagSample, Sample
 
 #: GUID_OPTIONS bit 3: SET_ATTITUDE_TARGET's thrust field is thrust, not a climb rate
 GUID_OPTION_THRUST = 1 << 3
+#: the targets of covariance (software) faults
+_ESTIMATORS = ("kf1", "kf2")
 
 
 class Phase(Enum):
@@ -70,7 +79,8 @@ class Phase(Enum):
     MISSION = "mission"
     LAND = "land"
     FALLBACK = "fallback"      # perception unusable: fallback mode commanded, no setpoints
-    LINK_LOST = "link_lost"    # no HEARTBEAT: nothing is sent any more
+    LINK_LOST = "link_lost"    # no HEARTBEAT: the fallback mode sent once, then nothing
+    MONITOR = "monitor"        # monitor mode: perception and FDI only, nothing commanded
 
 
 @dataclass(frozen=True)
@@ -85,6 +95,7 @@ class CoreConfig:
     takeoff_reached: float = 0.95      # fraction of the take-off altitude that ends the climb
     perception_settle_s: float = 5.0   # branches converge before the detector runs
     param_wait_s: float = 3.0          # how long to wait for COMPASS_DEC before doing without
+    monitor_altitude_m: float = 1.0    # monitor mode: the detector runs armed above this
 
     def __post_init__(self) -> None:
         if self.fallback_mode not in COPTER_MODES:
@@ -104,12 +115,14 @@ class StepResult:
 
 class Companion:
     """One flight of ``scenario`` on ``vehicle`` (module docstring). ``declination_rad``: the
-    magnetic declination at the origin (ArduPilot's COMPASS_DEC), for the compass heading."""
+    magnetic declination at the origin (ArduPilot's COMPASS_DEC), for the compass heading.
+    ``monitor``: monitor mode (module docstring)."""
 
     def __init__(self, vehicle: VehicleParams, scenario: Scenario, *,
                  declination_rad: float = 0.0, config: CoreConfig = CoreConfig(),
-                 controller=None) -> None:
+                 controller=None, monitor: bool = False) -> None:
         self.vehicle = vehicle
+        self.monitor = monitor
         self.scenario = scenario
         self.config = config
         self.declination_rad = declination_rad
@@ -143,8 +156,11 @@ class Companion:
         if autopilot is None or t - autopilot.last_seen_s > self.config.link_timeout_s:
             if self.phase is not Phase.WAIT:
                 self._event(result, t, "link_lost", detail="no HEARTBEAT for "
-                            f"{self.config.link_timeout_s:g} s: setpoints stopped; the "
-                            "vehicle's own failsafe is in charge")
+                            f"{self.config.link_timeout_s:g} s: setpoints stopped, mode "
+                            f"{self.config.fallback_mode} sent once in case the uplink still "
+                            "works; the vehicle's own failsafe is in charge")
+                if not self.monitor:
+                    result.commands.append(SetMode(self.config.fallback_mode))
                 self._enter(Phase.LINK_LOST, t)
             return result
         self._origin = self._origin or origin
@@ -161,6 +177,29 @@ class Companion:
                 self._record(result, event.to_dict())
         self._sequence(t, autopilot, result)
         return result
+
+    # --- live faults (monitor mode) -----------------------------------------------------------
+    def add_fault(self, fault: Fault, t: float) -> Fault:
+        """Schedule companion-side ``fault`` from now until :meth:`remove_fault` (its own start
+        and end are replaced): a sensor fault on the samples received from the latest one's
+        time on, a covariance fault (kf1, kf2) from run time ``t``. Returns the scheduled
+        object. RuntimeError before the fault schedules exist (MISSION or MONITOR starts them)."""
+        if self.reception is None or self.t0 is None:
+            raise RuntimeError("companion-side faults start with the mission or monitoring "
+                               f"(phase {self.phase.value})")
+        if fault.target in _ESTIMATORS:
+            scheduled = replace(fault, start=max(0.0, t - self.t0), end=math.inf)
+            self._software.add(scheduled)
+        else:
+            scheduled = replace(fault, start=self._sample_clock, end=math.inf)
+            self.reception.schedule.add(scheduled)
+        return scheduled
+
+    def remove_fault(self, fault: Fault) -> None:
+        """Unschedule a fault :meth:`add_fault` returned."""
+        assert self.reception is not None
+        schedule = self._software if fault.target in _ESTIMATORS else self.reception.schedule
+        schedule.remove(fault)
 
     # --- inputs -------------------------------------------------------------------------------
     def _received(self, samples: Sequence[Sample]) -> list[Sample]:
@@ -199,7 +238,7 @@ class Companion:
         if self.t0 is None:
             return
         tau = t - self.t0
-        for kf in ("kf1", "kf2"):
+        for kf in _ESTIMATORS:
             active = self._software.software_faults(kf, tau)
             branch = self.perception.filters["B1" if kf == "kf1" else "B2"]
             branch.release_covariance()
@@ -217,8 +256,13 @@ class Companion:
             self._enter(Phase.FALLBACK, t)
             phase = self.phase
         if phase is Phase.WAIT:
-            if t - self._phase_since >= cfg.perception_settle_s:
+            if t - self._phase_since >= cfg.perception_settle_s and self.monitor:
+                self._start_mission(t, Phase.MONITOR)
+            elif t - self._phase_since >= cfg.perception_settle_s:
                 self._enter(Phase.GUIDED if self.controller is None else Phase.PARAMS, t)
+        elif phase is Phase.MONITOR:
+            self.perception.monitoring = (autopilot.armed
+                                          and -pose[2] >= cfg.monitor_altitude_m)
         elif phase is Phase.PARAMS:
             options = self._params.get("GUID_OPTIONS")
             if options is None:
@@ -264,14 +308,14 @@ class Companion:
             if autopilot.custom_mode != COPTER_MODES[cfg.fallback_mode]:
                 self._retry(result, t, "mode", SetMode(cfg.fallback_mode))
 
-    def _start_mission(self, t: float) -> None:
+    def _start_mission(self, t: float, phase: Phase = Phase.MISSION) -> None:
         self.t0 = t
-        self._enter(Phase.MISSION, t)
+        self._enter(phase, t)
         sample_t0 = self._sample_clock
         scenario = self.scenario
         sensor = [replace(f, start=f.start + sample_t0, end=f.end + sample_t0)
-                  for f in scenario.companion_faults if f.target not in ("kf1", "kf2")]
-        software = [f for f in scenario.companion_faults if f.target in ("kf1", "kf2")]
+                  for f in scenario.companion_faults if f.target not in _ESTIMATORS]
+        software = [f for f in scenario.companion_faults if f.target in _ESTIMATORS]
         origin = self._origin
         assert origin is not None
         rng = np.random.default_rng(scenario.seed)
