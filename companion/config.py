@@ -11,6 +11,7 @@ Unknown keys are errors too (a typo must not silently fall back to a default).
 
 from __future__ import annotations
 
+import copy
 import math
 import tomllib
 from collections.abc import Iterator, Sequence
@@ -28,6 +29,9 @@ class ConfigError(ValueError):
         self.key = key
         self.message = message
         super().__init__(f"{source}: key '{key}': {message}")
+
+    def __reduce__(self):   # picklable across process pools despite the custom __init__
+        return (type(self), (self.source, self.key, self.message))
 
 
 def load_toml(path: str | Path) -> "ConfigTable":
@@ -74,6 +78,10 @@ class ConfigTable:
 
     def keys(self) -> Iterator[str]:
         return iter(self._data.keys())
+
+    def to_dict(self) -> dict[str, Any]:
+        """A deep copy of the table's values as written (for deriving a modified table)."""
+        return copy.deepcopy(self._data)
 
     def _get(self, key: str, default: Any) -> Any:
         self._used.add(key)

@@ -144,6 +144,24 @@ def _run(args: argparse.Namespace) -> int:
     return _report_run("run", scenario.name, result)
 
 
+def _console(args: argparse.Namespace) -> int:
+    from companion.app.console import run_console
+
+    def ready(address: tuple[str, int] | None) -> None:
+        if address is not None:
+            print(f"ftc console: commands on tcp:{address[0]}:{address[1]}", flush=True)
+
+    try:
+        summary = run_console(args.connect, args.out, vehicle_name=args.vehicle,
+                              allow_vehicle_faults=args.allow_vehicle_faults,
+                              commands=args.commands, history_file=args.history, ready=ready)
+    except ValueError as exc:
+        print(f"ftc console: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    print(f"ftc console: {len(summary['events'])} events; wrote {args.out}")
+    return EXIT_OK
+
+
 def _demo(args: argparse.Namespace) -> int:
     from sitl.demo import run_demo
 
@@ -181,6 +199,32 @@ def _reproduce(args: argparse.Namespace) -> int:
     print(f"ftc reproduce perception: wrote {args.out / 'tables.md'}"
           + (f"; checks failed: {', '.join(failed)}" if failed else ""))
     return EXIT_CHECKS_FAILED if failed else EXIT_OK
+
+
+def _campaign(args: argparse.Namespace) -> int:
+    from rich.progress import Progress
+
+    from sitl.campaign import campaign
+    from sitl.variation import VariationRanges
+
+    try:
+        vary = VariationRanges(tuple(args.fault_scale), args.fault_jitter,
+                               args.wind_speed_jitter, args.wind_direction_jitter,
+                               tuple(args.turbulence_scale))
+        with Progress() as bar:
+            task = bar.add_task(f"campaign {args.scenario}", total=args.runs)
+            result = campaign(args.scenario, args.runs, args.out, workers=args.workers,
+                              scheduler=args.scheduler, seed=args.seed, vary=vary,
+                              duration_s=args.duration,
+                              progress=lambda _record, done, _total: bar.update(
+                                  task, completed=done))
+    except (ImportError, ValueError, OSError) as exc:
+        print(f"ftc campaign: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    stats = result["aggregate"]
+    print(f"ftc campaign: {stats['runs_ok']} runs ok, {stats['runs_failed']} failed; detection "
+          f"rate {stats['detection_rate']}; wrote {args.out / 'campaign.json'}")
+    return EXIT_CHECKS_FAILED if stats["runs_failed"] else EXIT_OK
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -272,6 +316,34 @@ def build_parser() -> argparse.ArgumentParser:
                      help="stop after this many seconds whatever happens (default 600)")
     run.set_defaults(handler=_run)
 
+    console = commands.add_parser(
+        "console", help="live dashboard + fault-injection console against a running vehicle",
+        description="Watch the companion's fault-tolerant perception on a live vehicle (ftc "
+                    "sitl, ArduPilot SITL or an aircraft) and inject faults, wind and mode "
+                    "changes from a command line (`help` lists the commands). The companion only "
+                    "monitors: the operator flies. Faults the vehicle simulates go through its "
+                    "SIM_* parameters (PARAM_SET), the others into the companion. Writes a run "
+                    "directory with console.jsonl, the operator's commands and their results.")
+    console.add_argument("--connect", required=True, metavar="URL",
+                         help="udp:HOST:PORT (listen), udpout:HOST:PORT, tcp:HOST:PORT, "
+                              "/dev/DEVICE[,BAUD] — e.g. tcp:127.0.0.1:5760 for ftc sitl / SITL")
+    console.add_argument("--vehicle", default="tarot650", choices=VEHICLES,
+                         help="vehicle model of the dynamic-model branch and motor numbering "
+                              "(default tarot650)")
+    console.add_argument("--allow-vehicle-faults", action="store_true",
+                         help="inject vehicle-side faults through SIM_* even when the autopilot "
+                              "does not answer a SIM_* parameter read (i.e. looks like a real "
+                              "aircraft); refused without this flag")
+    console.add_argument("--commands", default=None, metavar="tcp:127.0.0.1:PORT",
+                         help="read commands from this loopback TCP socket (one client at a "
+                              "time, replies sent back) instead of stdin; non-loopback "
+                              "addresses are refused")
+    console.add_argument("--history", type=Path, default=None, metavar="FILE",
+                         help="readline history file (default ~/.ftc_console_history)")
+    console.add_argument("--out", type=Path, default=Path("runs/console"), metavar="DIR",
+                         help="run directory to write (default runs/console)")
+    console.set_defaults(handler=_console)
+
     demo = commands.add_parser(
         "demo", help="watch a fault-tolerant flight: simulator + companion, GPS and lidar faults",
         description="Fly the demo scenario (configs/scenarios/demo.toml) in lockstep on the "
@@ -301,6 +373,36 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
     reproduce.add_argument("--seed", type=int, default=1, help="world seed (default 1)")
     reproduce.set_defaults(handler=_reproduce)
+
+    camp = commands.add_parser(
+        "campaign", help="N seeded variations of a scenario on a process pool or Dask",
+        description="Fly N seeded variations of a scenario (world seed, fault magnitude and "
+                    "start, wind) in lockstep on a local process pool, or on a Dask cluster "
+                    "with --scheduler (pip install 'ftc-companion[dask]'), and aggregate "
+                    "detection rate, false alarms, latency distribution and tracking RMS into "
+                    "campaign.json (runs.jsonl as they finish) and plots. Exit 1 if a run failed.")
+    camp.add_argument("scenario", metavar="SCENARIO", help="scenario file or name")
+    camp.add_argument("--runs", type=int, required=True, metavar="N", help="number of runs")
+    camp.add_argument("--workers", type=int, default=2, metavar="K",
+                      help="local worker processes (default 2; ignored with --scheduler)")
+    camp.add_argument("--scheduler", default=None, metavar="URL",
+                      help="Dask scheduler, e.g. tcp://HOST:8786 (the workers need "
+                           "ftc-companion installed and --out on shared storage)")
+    camp.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
+    camp.add_argument("--seed", type=int, default=0, help="campaign seed (default 0)")
+    camp.add_argument("--duration", type=float, default=None, metavar="S",
+                      help="override the scenario's duration_s")
+    camp.add_argument("--fault-scale", type=float, nargs=2, default=(0.8, 1.2),
+                      metavar=("LO", "HI"), help="fault magnitude factor range (default 0.8 1.2)")
+    camp.add_argument("--fault-jitter", type=float, default=1.0, metavar="S",
+                      help="± jitter of each fault's start (default 1 s)")
+    camp.add_argument("--wind-speed-jitter", type=float, default=0.5, metavar="M_S",
+                      help="± jitter of the steady wind speed (default 0.5 m/s)")
+    camp.add_argument("--wind-direction-jitter", type=float, default=30.0, metavar="DEG",
+                      help="± jitter of the wind direction (default 30°)")
+    camp.add_argument("--turbulence-scale", type=float, nargs=2, default=(0.5, 1.5),
+                      metavar=("LO", "HI"), help="turbulence intensity factor range (default 0.5 1.5)")
+    camp.set_defaults(handler=_campaign)
 
     bench = commands.add_parser("bench", help="measure the speed of a component")
     which = bench.add_subparsers(dest="bench", metavar="WHAT", required=True)

@@ -64,6 +64,9 @@ class FaultError(ValueError):
         self.message = message
         super().__init__(f"fault key '{key}': {message}")
 
+    def __reduce__(self):   # picklable across process pools despite the custom __init__
+        return (type(self), (self.key, self.message))
+
 
 @dataclass(frozen=True)
 class TargetSpec:
