@@ -23,16 +23,14 @@ from companion.app.core import Companion, CoreConfig, Phase
 from companion.app.run_dir import RunDirectory
 from companion.app.scenario import Scenario
 from companion.app.session import FlightSession
-from companion.faults.sim_params import check_supported, sim_params_at
+from companion.faults.sim_params import VehicleFaultInjector, check_supported
 from companion.link import ArduPilotLink, signing_timestamp
-from companion.link.commands import ParamSet
 from companion.model.params import load_named_vehicle
 
 #: the streams the companion asks for (Hz)
 STREAMS = {"RAW_IMU": 50, "SCALED_IMU2": 50, "GPS_RAW_INT": 5, "GPS2_RAW": 5,
            "DISTANCE_SENSOR": 20, "SERVO_OUTPUT_RAW": 25, "ESC_TELEMETRY_1_TO_4": 10,
            "ESC_TELEMETRY_5_TO_8": 10}
-_INTEGER_PARAMS = ("_FAIL_MSK", "SIM_ENGINE_FAIL", "_ENABLE", "_FAIL")
 
 
 def streams_for(n_motors: int) -> dict[str, float]:
@@ -49,25 +47,6 @@ class LiveResult:
     @property
     def passed(self) -> bool:
         return all(c["passed"] for c in self.checks)
-
-
-class VehicleFaultInjector:
-    """Sends PARAM_SET for each SIM_* value the active vehicle faults change (τ = scenario
-    time); neutral values are assumed at the start and restored at the end."""
-
-    def __init__(self, scenario: Scenario, servo_map, origin) -> None:
-        self.faults = scenario.vehicle_faults
-        self.servo_map = servo_map
-        self.origin = origin
-        self.sent = sim_params_at((), None, (0.0, 0.0, 0.0), servo_map)   # the neutral values
-
-    def commands(self, tau: float | None) -> list[ParamSet]:
-        wanted = sim_params_at(self.faults if tau is not None else (), tau, self.origin,
-                               self.servo_map)
-        changed = [ParamSet(name, value, name.endswith(_INTEGER_PARAMS))
-                   for name, value in wanted.items() if self.sent.get(name) != value]
-        self.sent.update(wanted)
-        return changed
 
 
 def run_live(url: str, scenario: Scenario, out_dir: str | Path, *,
@@ -109,7 +88,7 @@ def run_live(url: str, scenario: Scenario, out_dir: str | Path, *,
             phase = core.phase
             if core.t0 is not None and link.origin is not None and scenario.vehicle_faults:
                 injector = injector or VehicleFaultInjector(
-                    scenario, vehicle.servo_map,
+                    scenario.vehicle_faults, vehicle.servo_map,
                     (link.origin.lat_deg, link.origin.lon_deg, link.origin.alt_m))
                 live = core.phase in (Phase.MISSION, Phase.LAND)
                 for command in injector.commands(t - core.t0 if live else None):

@@ -79,11 +79,14 @@ class FlightSession:
                     errors.tracking.append(tuple(truth - reference.position_ned))
 
     def summary(self, *, seed: int | None, duration_s: float, landed: bool,
-                extra: Mapping[str, Any] | None = None) -> tuple[dict, list[dict]]:
-        """(summary.json, checks) of the run so far; also writes ``summary.json``."""
+                extra: Mapping[str, Any] | None = None,
+                first_fault_t: float | None = None) -> tuple[dict, list[dict]]:
+        """(summary.json, checks) of the run so far; also writes ``summary.json``.
+        ``first_fault_t``: run time of the first injected fault when the scenario does not say
+        (the console's operator injections); latencies are measured from it."""
         core, scenario, link = self.core, self.core.scenario, self.link
-        first_fault_t = (None if core.t0 is None or scenario.first_fault_s is None
-                         else core.t0 + scenario.first_fault_s)
+        if core.t0 is not None and scenario.first_fault_s is not None:
+            first_fault_t = core.t0 + scenario.first_fault_s
         summary = build_summary(
             scenario=scenario.name, seed=seed, vehicle=scenario.vehicle, duration_s=duration_s,
             events=core.events, first_fault_t=first_fault_t, errors=self.errors,

@@ -23,18 +23,24 @@ motorN ``effectiveness`` l   the same bit, SIM_ENGINE_MUL = l (one multiplier fo
 
 Any other fault raises :class:`~companion.faults.vocabulary.FaultError` naming it: ArduPilot
 cannot simulate it, so a scenario that needs it runs in lockstep only.
+
+:class:`VehicleFaultInjector` turns those values into the PARAM_SETs that change them, for
+``ftc run`` (a scenario's ``[[vehicle_faults]]``) and ``ftc console`` (the operator's).
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 
 import pymap3d
 
 from companion.faults.vocabulary import Fault, FaultError, motor_index
+from companion.link.commands import ParamSet
 from companion.model.servo_map import ServoMap
 
 _AXES = ("X", "Y", "Z")
+#: name endings of the integer parameters of the table (sent as MAV_PARAM_TYPE_INT32)
+_INTEGER_PARAMS = ("_FAIL_MSK", "SIM_ENGINE_FAIL", "_ENABLE", "_FAIL")
 
 
 def _neutral() -> dict[str, float]:
@@ -97,3 +103,27 @@ def sim_params_at(faults: Iterable[Fault], t: float | None,
     if multipliers:
         values["SIM_ENGINE_MUL"] = multipliers.pop()
     return values
+
+
+class VehicleFaultInjector:
+    """Sends PARAM_SET for each SIM_* value the active vehicle ``faults`` change (at time ``t``
+    of the faults' clock); neutral values are assumed at the start and restored at the end.
+    ``faults`` may be replaced between calls (the console's set changes as the operator goes);
+    ``origin`` = (lat°, lon°, alt m) of the NED frame of GPS offsets."""
+
+    def __init__(self, faults: Sequence[Fault], servo_map: ServoMap,
+                 origin: tuple[float, float, float]) -> None:
+        self.faults = faults
+        self.servo_map = servo_map
+        self.origin = origin
+        self.sent = sim_params_at((), None, (0.0, 0.0, 0.0), servo_map)   # the neutral values
+
+    def commands(self, t: float | None) -> list[ParamSet]:
+        """The PARAM_SETs that bring the parameters to what is active at ``t`` (None: every
+        fault ended, the neutral values)."""
+        wanted = sim_params_at(self.faults if t is not None else (), t, self.origin,
+                               self.servo_map)
+        changed = [ParamSet(name, value, name.endswith(_INTEGER_PARAMS))
+                   for name, value in wanted.items() if self.sent.get(name) != value]
+        self.sent.update(wanted)
+        return changed

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -49,8 +50,8 @@ def scenario(tmp_path: Path):
 
 
 def test_vehicle_faults_become_sim_parameters(scenario) -> None:
-    injector = VehicleFaultInjector(scenario, load_named_vehicle("tarot650").servo_map,
-                                    (49.4, 8.6, 100.0))
+    injector = VehicleFaultInjector(scenario.vehicle_faults,
+                                    load_named_vehicle("tarot650").servo_map, (49.4, 8.6, 100.0))
     assert injector.commands(0.5) == []                      # before its start: neutral
     (command,) = injector.commands(1.5)
     assert (command.name, command.value) == ("SIM_FTC_RF1_OFS", -0.8)
@@ -75,6 +76,9 @@ def test_live_flight_against_ftc_sitl(scenario, tmp_path) -> None:
         try:
             result = run_live(f"tcp:{host}:{port}", scenario, tmp_path / "run",
                               allow_vehicle_faults=True, max_duration_s=45.0)
+            restored = time.monotonic() + 5.0    # the restoring PARAM_SET is on its way
+            while sim.params.get("SIM_FTC_RF1_OFS") != 0.0 and time.monotonic() < restored:
+                time.sleep(0.05)
         finally:
             server.stop()
             thread.join(5.0)
