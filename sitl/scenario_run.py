@@ -113,6 +113,8 @@ def _inject_vehicle_faults(world: World, scenario: Scenario, t0: float) -> None:
 
 def _truth_columns(truth, world: World) -> dict[str, float]:
     n, e, d = truth.position_ned
+    drag = world.vehicle.body.drag_ned(truth.velocity_ned, world.air_velocity_ned)
     return {"truth_x": n, "truth_y": e, "truth_z": d,
             "truth_yaw": euler_from_quat(truth.quaternion)[2],
-            "wind_fx": world.wind_force_ned[0], "wind_fy": world.wind_force_ned[1]}
+            "wind_fx": world.wind_force_ned[0], "wind_fy": world.wind_force_ned[1],
+            "drag_fx": drag[0], "drag_fy": drag[1]}

@@ -53,6 +53,9 @@ class AttitudePilot:
                else self.limits.hover(reference.yaw_rad))
         safe = self.limits.limit(raw, self.last, dt)
         self.last = safe
+        limited = getattr(self.controller, "limited", None)
+        if limited is not None:           # obs_sta with observer_input = "achieved"
+            limited(safe)
         throttle = self.hover.throttle(safe.thrust_n)
         lean = math.acos(min(1.0, math.cos(pose[3]) * math.cos(pose[4])))
         self.hover.learn(throttle, -float(state.velocity_ned[2]), lean, dt)

@@ -130,6 +130,80 @@ def plot_tracking(run_dir: str | Path, title: str) -> list[Path]:
     return written
 
 
+_CONTROLLER_COLORS = {"obs_sta": "tab:blue", "adaptive_sta": "tab:red", "sta": "tab:green",
+                      "pid": "tab:orange", "ardupilot": "tab:gray", "ardupilot_ff": "tab:purple"}
+
+
+def true_disturbance_n(s: dict[str, np.ndarray], axis: str) -> np.ndarray:
+    """The horizontal force the wind observer should see (N, NED ``axis``): the direct external
+    force plus the drag of the air on the vehicle, where the series has the drag."""
+    drag = s.get(f"drag_f{axis}")
+    return s[f"wind_f{axis}"] + (0.0 if drag is None else np.nan_to_num(drag))
+
+
+def plot_wind_comparison(runs: dict[str, Path], out_dir: str | Path, title: str) -> list[Path]:
+    """Thesis Fig 4.1–4.4 for one scenario flown by several controllers (``runs``: controller →
+    run directory): ``path.png``, each controller's true horizontal path against the reference,
+    and ``wind_estimate.png``, the observer's force estimate of every run that has one against
+    the true disturbance (:func:`true_disturbance_n`), over the mission."""
+    out_dir = Path(out_dir)
+    series = {name: read_series(run) for name, run in runs.items()}
+    written = []
+    fig, ax = plt.subplots(figsize=(6, 5))
+    reference = None
+    for name, s in series.items():
+        mission = s["phase"] == "mission"
+        ax.plot(s["truth_y"][mission], s["truth_x"][mission], lw=1, label=name,
+                color=_CONTROLLER_COLORS.get(name))
+        reference = reference or (s["ref_y"][mission], s["ref_x"][mission])
+    if reference is not None:
+        ax.plot(*reference, "k--", lw=1, label="reference")
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.set_title(f"{title}: horizontal path")
+    ax.axis("equal")
+    ax.legend(fontsize=8)
+    written.append(_save(fig, out_dir / "path.png"))
+    estimated = {n: s for n, s in series.items()
+                 if "wind_est_fx" in s and not np.all(np.isnan(s["wind_est_fx"]))}
+    if estimated:
+        fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+        for ax, axis in zip(axes, ("x", "y")):
+            for name, s in estimated.items():
+                mission = s["phase"] == "mission"
+                t = s["t"][mission] - s["t"][mission][0]
+                ax.plot(t, s[f"wind_est_f{axis}"][mission], lw=1, label=f"{name} estimate",
+                        color=_CONTROLLER_COLORS.get(name))
+            s = next(iter(estimated.values()))
+            mission = s["phase"] == "mission"
+            ax.plot(s["t"][mission] - s["t"][mission][0], true_disturbance_n(s, axis)[mission],
+                    "k--", lw=1, label="true (force + drag)")
+            ax.set_ylabel(f"F{axis} (N)")
+        axes[0].legend(fontsize=8)
+        axes[0].set_title(f"{title}: wind-force estimate")
+        axes[-1].set_xlabel("mission time (s)")
+        written.append(_save(fig, out_dir / "wind_estimate.png"))
+    return written
+
+
+def plot_sweep(panels: dict[str, dict[str, dict[float, float]]], path: str | Path,
+               title: str) -> Path:
+    """One panel per metric (its name as the y label) of each controller's value against the
+    wind speed (m/s): ``panels[metric][controller] = {speed: value}``; empty curves skipped."""
+    fig, axes = plt.subplots(len(panels), 1, figsize=(7, 2.6 * len(panels)), sharex=True,
+                             squeeze=False)
+    for ax, (metric, curves) in zip(axes[:, 0], panels.items()):
+        for name, curve in curves.items():
+            if curve:
+                ax.plot(list(curve), list(curve.values()), "o-", lw=1, label=name,
+                        color=_CONTROLLER_COLORS.get(name))
+        ax.set_ylabel(metric)
+        ax.legend(fontsize=8)
+    axes[0, 0].set_title(title)
+    axes[-1, 0].set_xlabel("steady wind speed (m/s)")
+    return _save(fig, Path(path))
+
+
 def _save(fig, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=110)

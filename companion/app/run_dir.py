@@ -31,7 +31,7 @@ COLUMNS = (
     + [f"{s}_{q}" for q in AGREEMENT_QUANTITIES for s in ("s12", "s13", "s23")]
     + [f"res_{k}" for k in ("gps", "lidar", "mag", "accel", "gyro")]
     + ["alarm", "ref_x", "ref_y", "ref_z", "truth_x", "truth_y", "truth_z", "truth_yaw",
-       "wind_fx", "wind_fy", "wind_est_fx", "wind_est_fy"]
+       "wind_fx", "wind_fy", "drag_fx", "drag_fy", "wind_est_fx", "wind_est_fy"]
 )
 
 

@@ -23,7 +23,7 @@ from companion.control.sta import AttitudeSta, SlidingAxis, StaPositionControlle
 from companion.control.state import AttitudeThrust, VehicleState
 from companion.control.super_twisting import SuperTwisting
 from companion.control.wind_observer import ObserverGains, WindObserver
-from companion.model.params import VehicleParams, config_dir
+from companion.model.params import GRAVITY_M_S2, VehicleParams, config_dir
 
 #: Names accepted by :func:`build_position_controller`.
 CONTROLLERS = ("obs_sta", "sta", "adaptive_sta", "pid")
@@ -65,6 +65,7 @@ class ObsStaConfig:
     k1: float
     k2: float
     boundary_layer: float
+    observer_input: str        # "commanded" (thesis) or "achieved" (beyond it)
 
 
 @dataclass(frozen=True)
@@ -137,7 +138,8 @@ def _read_sta(t: ConfigTable) -> StaConfig:
 
 def _read_obs_sta(t: ConfigTable) -> ObsStaConfig:
     config = ObsStaConfig(_positive(t, "kp", 100.0), _positive(t, "k1"), _positive(t, "k2"),
-                          _boundary_layer(t))
+                          _boundary_layer(t), t.string("observer_input", ("commanded", "achieved"),
+                                                       default="commanded"))
     t.finish()
     return config
 
@@ -260,10 +262,15 @@ def build_position_controller(name: str, vehicle: VehicleParams,
             return SmoothAxis(o.kp, SuperTwisting(o.k1, o.k2, o.boundary_layer, 2.0 / 3.0, 1.0 / 3.0))
 
         return ObserverStaController(m, smooth(), smooth(), _sta_axis(sta.z, sta.boundary_layer),
-                                     build_wind_observer(vehicle, config))
+                                     build_wind_observer(vehicle, config),
+                                     achieved_input=o.observer_input == "achieved")
     if name == "adaptive_sta":
         a = config.adaptive_sta
-        return AdaptiveStaController(m, a.xy, a.z, a.boundary_layer)
+        limits = build_setpoint_limits(vehicle, config)
+        g = GRAVITY_M_S2          # a_z (NED, down) = g − T/m for a level vehicle (eq 3.52)
+        return AdaptiveStaController(
+            m, a.xy, a.z, a.boundary_layer, g * math.tan(limits.max_tilt_rad),
+            (g - limits.thrust_max_n / m, g - limits.thrust_min_n / m))
     if name == "pid":
         p = config.pid
         return PidPositionController(m, p.pos_xy_p, Pid(p.vel_xy), Pid(p.vel_xy),

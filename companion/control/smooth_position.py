@@ -18,12 +18,27 @@ sets the set-point problem (``ẋ_r = ẍ_r = 0``); feeding the reference veloci
 forward is our addition for trajectory tracking and vanishes for a set-point. ``a_T`` then
 goes through eq 4.26, the NED form of which is :func:`~companion.control.sta.tilt_for_acceleration`.
 The altitude keeps the STA law of §3.4.3.
+
+Observer input (beyond the thesis, option ``obs_sta.observer_input``): the thesis (and SPEC
+§5) drive the observer with the *commanded* ``U = a_T − V̇_d``. When the set-point limits clip
+the tilt the vehicle accelerates less than ``a_T`` and the observer books the difference as
+wind. With ``"achieved"`` the observer step waits for :meth:`ObserverStaController.limited`,
+which the caller gives the set-point actually sent; ``U`` is then the acceleration that
+set-point's tilt and thrust produce (:func:`~companion.control.sta.acceleration_for_tilt`)
+minus ``V̇_d``. Measured in lockstep (seed 1): with 5 N already acting when our law takes over
+from ArduCopter's climb (``wind_circle_5N`` with a 10 s ramp), "commanded" over-estimates to
+6.5 / 9.9 N for 3.5 / 3.5 N true and the circle is lost (control MSE y 95 m², estimate error
+2.2 N RMS); "achieved": 5.7 m², 0.32 N. It does not help when the commanded tilt is inside the
+limits but arrives late (ArduCopter's attitude loop): the 1–1.8 N estimate spikes at the
+corners of ``wind_rectangle`` stay (estimate error 0.51 → 0.50 N RMS).
 """
 
 from __future__ import annotations
 
 from companion.control.reference import Reference
-from companion.control.sta import SlidingAxis, collective_thrust, tilt_for_acceleration
+from companion.control.sta import (
+    SlidingAxis, acceleration_for_tilt, collective_thrust, tilt_for_acceleration,
+)
 from companion.control.state import NAN_COMMAND, AttitudeThrust, VehicleState, finite_inputs
 from companion.control.super_twisting import SuperTwisting
 from companion.control.wind_observer import WindObserver
@@ -54,18 +69,21 @@ class SmoothAxis:
 class ObserverStaController:
     """Position controller ``obs_sta``: smooth XY law (:class:`SmoothAxis`) with the wind
     force of :class:`WindObserver` cancelled, STA altitude (eq 3.52–3.53), yaw from the
-    reference. :attr:`wind_estimate_n` is the force (N, NED x/y) used at the last update."""
+    reference. :attr:`wind_estimate_n` is the force (N, NED x/y) used at the last update.
+    ``achieved_input``: the observer's ``U`` from the limited set-point (module docstring)."""
 
     name = "obs_sta"
 
     def __init__(self, mass_kg: float, x: SmoothAxis, y: SmoothAxis, z: SlidingAxis,
-                 observer: WindObserver) -> None:
+                 observer: WindObserver, achieved_input: bool = False) -> None:
         self.mass_kg = mass_kg
         self.x = x
         self.y = y
         self.z = z
         self.observer = observer
+        self.achieved_input = achieved_input
         self._wind_n = (0.0, 0.0)
+        self._pending: tuple[float, float, float, float, float] | None = None
 
     @property
     def wind_estimate_n(self) -> tuple[float, float]:
@@ -75,6 +93,7 @@ class ObserverStaController:
         for part in (self.x, self.y, self.z, self.observer):
             part.reset()
         self._wind_n = (0.0, 0.0)
+        self._pending = None
 
     def update(self, state: VehicleState, reference: Reference, dt: float) -> AttitudeThrust:
         inputs = finite_inputs(state, reference, dt)
@@ -87,9 +106,23 @@ class ObserverStaController:
         self._wind_n = fx, fy = self.observer.force_n
         a_x, s_x, u_x = self.x.update(p[0], v[0], pd[0], vd[0], ad[0], fx / m, dt)
         a_y, s_y, u_y = self.y.update(p[1], v[1], pd[1], vd[1], ad[1], fy / m, dt)
-        self.observer.update(s_x, s_y, u_x, u_y, dt)
+        if self.achieved_input:     # V̇_d = a_T − U, kept for the limited set-point
+            self._pending = (s_x, s_y, a_x - u_x, a_y - u_y, dt)
+        else:
+            self.observer.update(s_x, s_y, u_x, u_y, dt)
         a_z = self.z.update(p[2], v[2], pd[2], vd[2], ad[2], dt)
         thrust = collective_thrust(a_z, m, att[0], att[1])
         yaw = reference.yaw_rad
         roll, pitch = tilt_for_acceleration(a_x, a_y, thrust, m, yaw)      # eq 4.26
         return AttitudeThrust(roll, pitch, yaw, thrust)
+
+    def limited(self, command: AttitudeThrust) -> None:
+        """The set-point actually sent after the last :meth:`update` (rad, N); with
+        ``achieved_input`` it advances the observer with the acceleration it produces."""
+        if self._pending is None:
+            return
+        s_x, s_y, dv_x, dv_y, dt = self._pending
+        self._pending = None
+        a_x, a_y = acceleration_for_tilt(command.roll_rad, command.pitch_rad, command.yaw_rad,
+                                         command.thrust_n, self.mass_kg)
+        self.observer.update(s_x, s_y, a_x - dv_x, a_y - dv_y, dt)

@@ -58,10 +58,14 @@ class SlidingAxis:
     def reset(self) -> None:
         self.law.reset()
 
-    def update(self, x: float, v: float, x_d: float, v_d: float, a_d: float, dt: float) -> float:
+    def surface(self, x: float, v: float, x_d: float, v_d: float, a_d: float) -> tuple[float, float]:
+        """``(s, a_d − λė)``: the sliding variable and the known part of the command."""
         de = v - v_d
-        s = de + self.lam * (x - x_d)                        # eq 3.40 / 3.45
-        return a_d - self.lam * de + self.law.update(s, dt)  # eq 3.41 / 3.50–3.51 / 3.59
+        return de + self.lam * (x - x_d), a_d - self.lam * de   # eq 3.40 / 3.45
+
+    def update(self, x: float, v: float, x_d: float, v_d: float, a_d: float, dt: float) -> float:
+        s, known = self.surface(x, v, x_d, v_d, a_d)
+        return known + self.law.update(s, dt)               # eq 3.41 / 3.50–3.51 / 3.59
 
 
 def collective_thrust(a_z: float, mass_kg: float, roll: float, pitch: float) -> float:
@@ -94,6 +98,18 @@ def tilt_for_acceleration(a_x: float, a_y: float, thrust_n: float, mass_kg: floa
     roll = math.asin(_clip_sine(c * uy - s * ux))
     pitch = math.asin(_clip_sine(-(c * ux + s * uy) / math.cos(roll)))
     return roll, pitch
+
+
+def acceleration_for_tilt(roll: float, pitch: float, yaw: float, thrust_n: float,
+                          mass_kg: float) -> tuple[float, float]:
+    """The horizontal acceleration (m/s², north, east) that ``thrust_n`` along −z_body gives at
+    the ZYX attitude (rad): ``−(T/m)·(R_nb e_z)_xy``, the exact inverse of
+    :func:`tilt_for_acceleration`."""
+    cr, sr = math.cos(roll), math.sin(roll)
+    sp = math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    k = -thrust_n / mass_kg
+    return k * (cr * sp * cy + sr * sy), k * (cr * sp * sy - sr * cy)
 
 
 class AttitudeSta:

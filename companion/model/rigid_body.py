@@ -37,6 +37,13 @@ class RigidBody:
     drag_z: float
     rotor_inertia_kg_m2: float
 
+    def drag_ned(self, velocity_ned: Sequence[float],
+                 wind_ned: Sequence[float]) -> tuple[float, float, float]:
+        """F_drag (N, NED) at ground velocity ``velocity_ned`` in air moving at ``wind_ned``
+        (m/s): the term :meth:`derivative` applies (inlined there, it is the hot path)."""
+        return tuple(-k * (v - w) * abs(v - w) for k, v, w in
+                     zip((self.drag_x, self.drag_y, self.drag_z), velocity_ned, wind_ned))
+
     def derivative(
         self,
         s: Sequence[float],

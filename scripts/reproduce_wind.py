@@ -1,0 +1,9 @@
+"""The thesis's wind experiments: a thin wrapper over ``ftc reproduce wind`` (see
+sitl/reproduce_wind.py)."""
+
+import sys
+
+from companion.app.cli import main
+
+if __name__ == "__main__":
+    sys.exit(main(["reproduce", "wind", *sys.argv[1:]]))
