@@ -11,6 +11,7 @@ import argparse
 import os
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from importlib.metadata import PackageNotFoundError, version
 
@@ -184,20 +185,52 @@ def _report(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _reproduce_one(what: str, out: Path, args: argparse.Namespace,
+                   progress: Callable[[str], None]) -> list[str]:
+    """Run one group of experiments into ``out``; the names of the runs that failed checks."""
+    if what == "perception":
+        from sitl.reproduce_perception import SCENARIOS, reproduce_perception
+
+        tables = reproduce_perception(out, args.seed, progress)
+        return [f"{name}/default" for name in SCENARIOS
+                if not tables[name]["default"]["checks_passed"]]
+    if what == "wind":
+        from sitl.reproduce_wind import reproduce_wind
+
+        reproduce_wind(out, args.seed, progress)
+        if args.sweep:
+            from sitl.wind_sweep import wind_sweep
+
+            wind_sweep(out / "sweep", args.seed, progress=progress)
+        return []
+    from sitl.reproduce_ftc import reproduce_ftc
+
+    reproduce_ftc(out, trials=args.trials, seed=args.seed, progress=progress)
+    return []
+
+
 def _reproduce(args: argparse.Namespace) -> int:
-    from sitl.reproduce_perception import SCENARIOS, reproduce_perception
+    from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
-    done = []
+    groups = ("perception", "wind", "ftc") if args.what == "all" else (args.what,)
+    failed: list[str] = []
+    with Progress(SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn()) as bar:
+        for what in groups:
+            out = args.out / what if args.what == "all" else args.out
+            task = bar.add_task(f"reproduce {what}", total=None)
+            count = 0
 
-    def progress(what: str) -> None:
-        done.append(what)
-        print(f"ftc reproduce perception: [{len(done)}/{2 * len(SCENARIOS)}] {what}", flush=True)
+            def progress(item: str, task=task, what=what) -> None:
+                nonlocal count
+                count += 1
+                bar.update(task, description=f"reproduce {what} [{count}] {item}")
 
-    tables = reproduce_perception(args.out, args.seed, progress)
-    failed = [f"{name}/{conf}" for name in SCENARIOS for conf, row in tables[name].items()
-              if conf == "default" and not row["checks_passed"]]
-    print(f"ftc reproduce perception: wrote {args.out / 'tables.md'}"
-          + (f"; checks failed: {', '.join(failed)}" if failed else ""))
+            failed += _reproduce_one(what, out, args, progress)
+            bar.update(task, description=f"reproduce {what}: done ({count} runs)", total=1,
+                       completed=1)
+            print(f"ftc reproduce {what}: wrote {out / 'tables.md'}")
+    if failed:
+        print(f"ftc reproduce: checks failed: {', '.join(failed)}")
     return EXIT_CHECKS_FAILED if failed else EXIT_OK
 
 
@@ -368,10 +401,16 @@ def build_parser() -> argparse.ArgumentParser:
         "reproduce", help="re-run the thesis's experiments and write tables and plots",
         description="Re-run a group of the thesis's experiments (SPEC §8) in lockstep and write "
                     "tables.md / tables.json with the thesis's values beside ours, and the plots.")
-    reproduce.add_argument("what", choices=("perception",),
-                           help="which experiments (perception: the four of thesis ch6)")
+    reproduce.add_argument("what", choices=("perception", "wind", "ftc", "all"),
+                           help="perception: the four experiments of thesis ch6 (Tarot 650); "
+                                "wind: the circles and rectangle of ch4 (DJI S500); ftc: the "
+                                "X8's motor failures of ch5; all: the three, into DIR/NAME")
     reproduce.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
     reproduce.add_argument("--seed", type=int, default=1, help="world seed (default 1)")
+    reproduce.add_argument("--trials", type=int, default=10,
+                           help="ftc: seeded trials per strategy (default 10, as the thesis)")
+    reproduce.add_argument("--sweep", action="store_true",
+                           help="wind: also the wind sweep 0-8 m/s (beyond the thesis; long)")
     reproduce.set_defaults(handler=_reproduce)
 
     camp = commands.add_parser(
