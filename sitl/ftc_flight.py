@@ -13,7 +13,12 @@ noise, Dryden turbulence, the motor-fault timeline) flown by:
   rate (400 Hz), its thrusts turned into PWM through the rotor map;
 * the motor FDI (:class:`companion.estimation.motor_fdi.MotorFdi`) fed the simulated ESC
   telemetry, IMU1 and the PWM commands; STSMC and Multiplexing use its effectiveness
-  estimates, ASMCA does not (it still runs, so its detection delay is measured for all).
+  estimates, ASMCA does not (it still runs, so its detection delay is measured for all);
+* the motor response policy (:class:`~companion.estimation.motor_response.ResponsePolicy`,
+  ``configs/fdi/motor.toml [response]``) evaluated at every FDI event, for every strategy:
+  its decisions are recorded; when the scenario sets ``land_speed_m_s`` and the policy says
+  ``land`` (thrust margin or failed-motor count past the limit), the trajectory is replaced by
+  a controlled vertical descent (:mod:`sitl.ftc_landing`) and the motors stop at touchdown.
 
 State the controllers see (a documented simplification, no estimator in the loop): body rates
 from the simulated IMU1 gyro (noise and bias of ``configs/sensors``), attitude, position and
@@ -45,10 +50,12 @@ from companion.control.super_twisting import SuperTwisting
 from companion.control.trajectory import Trajectory
 from companion.estimation.motor_fdi import MotorFdi
 from companion.estimation.motor_fdi_config import MotorFdiConfig
+from companion.estimation.motor_response import Response, ResponsePolicy
 from companion.faults import Fault, faults_from_tables
 from companion.model.frames import euler_from_quat
 from companion.model.params import VehicleParams
 from companion.samples import ImuSample, MotorPwmSample
+from sitl.ftc_landing import Descent, LandingRecord
 from sitl.sensors.suite import SensorSuiteConfig
 from sitl.wind import WindConfig, load_wind
 from sitl.world import World
@@ -79,7 +86,8 @@ class StateNoise:
 @dataclass(frozen=True)
 class FtcFlightSpec:
     """One flight: trajectory (NED, m), motor faults, wind, duration (s), metrics window (s),
-    position-loop gains and rate (Hz), state noise."""
+    position-loop gains and rate (Hz), state noise, and the descent speed (m/s) of a landing
+    on the response policy's ``land`` (None: the policy only reports)."""
 
     trajectory: Trajectory
     faults: tuple[Fault, ...]
@@ -89,6 +97,7 @@ class FtcFlightSpec:
     position: PositionGains
     position_rate_hz: float
     noise: StateNoise
+    land_speed_m_s: float | None = None
 
 
 @dataclass
@@ -96,7 +105,12 @@ class FtcFlightResult:
     """What a flight produced: time series at ``record_rate`` (``t`` s, ``position`` and
     ``reference`` NED m, ``thrust_cmd`` the strategy's per-motor thrust commands N, issued at
     ``t`` − dt), window metrics (m), the strategy's CPU
-    time over the window (s, ``time.process_time``), FDI events and the failure times."""
+    time over the window (s, ``time.process_time``), FDI events and the failure times, the
+    response policy's decisions (``responses``: t, action, reason, thrust margin, at each
+    change of action), the landing, if one was decided (its touchdown stays None if the
+    vehicle was already on the ground), and the first ground contact (t s, downward speed m/s
+    just before; None if it never touched). Errors are against the reference flown (the
+    descent's after a landing decision)."""
 
     strategy: str
     seed: int
@@ -110,6 +124,9 @@ class FtcFlightResult:
     events: list[dict] = field(default_factory=list)
     failures: list[tuple[int, float]] = field(default_factory=list)   # (motor number, t)
     steps_per_s: float = 0.0
+    responses: list[dict] = field(default_factory=list)
+    landing: LandingRecord | None = None
+    ground_contact: tuple[float, float] | None = None
 
     def detection_delays_s(self) -> dict[int, float | None]:
         """Per failed motor (thesis number): first FDI event for it minus the failure time."""
@@ -152,6 +169,8 @@ def load_ftc_scenario(name_or_path: str) -> tuple[str, FtcFlightSpec]:
         noise=StateNoise(t.number("position_noise_m", 0.0, 1.0),
                          t.number("velocity_noise_m_s", 0.0, 1.0),
                          math.radians(t.number("attitude_noise_deg", 0.0, 10.0))),
+        land_speed_m_s=(t.number("land_speed_m_s", 0.0, 5.0, lo_open=True)
+                        if t.has("land_speed_m_s") else None),
     )
     t.finish()
     root.finish()
@@ -195,6 +214,46 @@ def _estimate(world: World, gyro: Sequence[float], noise: StateNoise,
     )
 
 
+class _Response:
+    """The response policy in the loop: decisions at FDI events, and the landing they trigger."""
+
+    def __init__(self, vehicle: VehicleParams, config: MotorFdiConfig, spec: FtcFlightSpec) -> None:
+        self.policy = ResponsePolicy(vehicle, config.response, config.decision)
+        self.trajectory = spec.trajectory
+        self.land_speed_m_s = spec.land_speed_m_s
+        self.decisions: list[dict] = []
+        self.landing: LandingRecord | None = None
+        self.descent: Descent | None = None
+        self.contact: tuple[float, float] | None = None   # first ground contact: t, down speed
+        self._on_ground = False
+
+    def reference(self, t: float) -> Reference:
+        """The reference flown at ``t``: the trajectory's, or the descent's once landing."""
+        return self.trajectory.reference(t) if self.descent is None else self.descent.reference(t)
+
+    def on_events(self, t: float, effectiveness: Sequence[float]) -> None:
+        """Evaluate the policy on the FDI's estimates after new events at ``t``."""
+        response: Response = self.policy.evaluate(effectiveness)
+        if not self.decisions or self.decisions[-1]["action"] != response.action:
+            self.decisions.append({"t": t, "action": response.action, "reason": response.reason,
+                                   "thrust_margin": response.thrust_margin,
+                                   "failed_motors": list(response.failed_motors)})
+        if response.action == "land" and self.land_speed_m_s is not None and self.descent is None:
+            self.landing = LandingRecord(t, response.reason, response.thrust_margin)
+            self.descent = Descent(t, self.reference(t), self.land_speed_m_s)
+
+    def on_step(self, t: float, on_ground: bool, vz_before_m_s: float) -> bool:
+        """Record ground contacts (the first, and the landing's touchdown: the first contact
+        after the decision); whether the motors are stopped (landed)."""
+        if on_ground and not self._on_ground:
+            if self.contact is None:
+                self.contact = (t, vz_before_m_s)
+            if self.landing is not None and self.landing.touchdown_t is None:
+                self.landing.touchdown_t, self.landing.touchdown_speed_m_s = t, vz_before_m_s
+        self._on_ground = on_ground
+        return self.landing is not None and self.landing.touchdown_t is not None
+
+
 def fly(vehicle: VehicleParams, sensors: SensorSuiteConfig, spec: FtcFlightSpec,
         config: FtcConfig, fdi_config: MotorFdiConfig, strategy: str | FtcStrategy,
         seed: int, record_rate_hz: float = 50.0) -> FtcFlightResult:
@@ -206,6 +265,7 @@ def fly(vehicle: VehicleParams, sensors: SensorSuiteConfig, spec: FtcFlightSpec,
     ftc = make_strategy(vehicle, config, strategy) if isinstance(strategy, str) else strategy
     ftc.reset()
     fdi = MotorFdi(vehicle, fdi_config)
+    response = _Response(vehicle, fdi_config, spec)
     loop = PositionLoop(vehicle, spec.position)
     rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(4)[3])
     dt = world.dt
@@ -214,33 +274,39 @@ def fly(vehicle: VehicleParams, sensors: SensorSuiteConfig, spec: FtcFlightSpec,
     record_every = max(1, round(1.0 / (record_rate_hz * dt)))
     uses_fdi = ftc.name in FDI_STRATEGIES
     healthy = (1.0,) * vehicle.n_motors
+    stopped = (0.0,) * vehicle.n_motors
     gyro = world.truth().rates_body
     lo, hi = spec.window_s
     cpu = 0.0
+    landed = False
     errors, times, positions, references, commands = [], [], [], [], []
     inner_ref = None
     wall = time.perf_counter()
     for k in range(steps):
         t = world.t
         state = _estimate(world, gyro, spec.noise, rng)
-        ref = spec.trajectory.reference(t)
+        ref = response.reference(t)
         if k % outer_every == 0:
             inner_ref = loop.update(state, ref, dt * outer_every)
         health = fdi.effectiveness if uses_fdi else healthy
         c0 = time.process_time()
-        thrusts = ftc.update(state, inner_ref, dt, health)
+        thrusts = stopped if landed else ftc.update(state, inner_ref, dt, health)
         if lo <= t <= hi:
             cpu += time.process_time() - c0
         pwm = thrust_to_pwm(vehicle.rotor, thrusts)
+        vz_before = world.truth().velocity_ned[2]
         samples = world.step(pwm)
         for s in samples:
             if isinstance(s, ImuSample) and s.instance == 0:
                 gyro = s.gyro
         samples.append(MotorPwmSample(world.t, 0, pwm))
-        fdi.step(samples)
-        truth_p = np.asarray(world.truth().position_ned)
+        if fdi.step(samples):
+            response.on_events(world.t, fdi.effectiveness)
+        truth = world.truth()
+        landed = response.on_step(world.t, truth.on_ground, vz_before)
+        truth_p = np.asarray(truth.position_ned)
         if lo <= world.t <= hi:
-            errors.append(truth_p - spec.trajectory.reference(world.t).position_ned)
+            errors.append(truth_p - response.reference(world.t).position_ned)
         if k % record_every == 0:
             times.append(world.t)
             positions.append(truth_p)
@@ -256,4 +322,6 @@ def fly(vehicle: VehicleParams, sensors: SensorSuiteConfig, spec: FtcFlightSpec,
         failures=[(int(f.target.removeprefix("motor")), f.start) for f in spec.faults
                   if f.target.startswith("motor") and f.start < spec.duration_s],
         steps_per_s=steps / wall if wall > 0 else math.inf,
+        responses=response.decisions, landing=response.landing,
+        ground_contact=response.contact,
     )

@@ -13,6 +13,14 @@ and sensor streams for every strategy of a trial), in two worker processes, and 
 * ``tables.md`` — ours beside the thesis, the per-failure FDI delays, the wall time;
 * ``box_SCENARIO.png`` (Fig 5.4–5.6, 5.9–5.11: per-trial RMS and max errors per strategy)
   and ``altitude_SCENARIO.png`` (Fig 5.8: trial-mean altitude with the failure times).
+
+With ``beyond`` the scenarios of issue 4 "Beyond the thesis" (:data:`BEYOND`: a partial loss,
+two simultaneous failures, the bottom-motor sequence, the top-motor sequence in a 3 m/s wind,
+and the infeasible 1&2&3 that must land) are flown too, in a section of their own without
+thesis values, with :data:`BEYOND_METRICS` added: the fraction of trials that touched the
+ground (a crash, unless it landed), and for a land response the time of the decision, the
+time from it to the ground and the downward speed at touchdown (means over the trials that
+have them).
 """
 
 from __future__ import annotations
@@ -22,6 +30,7 @@ import os
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -33,9 +42,12 @@ from sitl.ftc_flight import FtcFlightResult, FtcFlightSpec, fly, load_ftc_scenar
 from sitl.sensors.suite import default_sensor_config_path, load_sensor_config
 
 SCENARIOS = ("ftc_hover", "ftc_square")
+BEYOND = ("ftc_partial", "ftc_simultaneous", "ftc_bottom", "ftc_wind", "ftc_infeasible")
 AXES = ("x", "y", "z")
 METRICS = ("rms_x_m", "rms_y_m", "rms_z_m", "max_x_m", "max_y_m", "max_z_m", "cpu_s",
            "detection_latency_s")
+BEYOND_METRICS = ("ground_contact_fraction", "land_decided_s", "time_to_ground_s",
+                  "touchdown_speed_m_s")
 
 _ROWS = {"stsmc": "STSMC", "multiplexing": "Multiplexing", "asmca": "Adaptive (ASMCA)"}
 #: SPEC §8, Tables 5.7–5.11 (CPU over the 28 s window; the thesis fixed its FDI delay at 0.5 s).
@@ -80,6 +92,18 @@ def _summary(results: list[FtcFlightResult]) -> dict:
     return out
 
 
+def _beyond_summary(results: list[FtcFlightResult]) -> dict:
+    landings = [r.landing.to_dict() for r in results if r.landing is not None]
+
+    def mean(key: str) -> float | None:
+        values = [d[key] for d in landings if d[key] is not None]
+        return float(np.mean(values)) if values else None
+    return _summary(results) | {
+        "ground_contact_fraction": float(np.mean([r.ground_contact is not None for r in results])),
+        "land_decided_s": mean("decided_t"), "time_to_ground_s": mean("time_to_ground_s"),
+        "touchdown_speed_m_s": mean("touchdown_speed_m_s")}
+
+
 def _fmt(x: float | None, digits: int = 4) -> str:
     return "—" if x is None else f"{x:.{digits}f}"
 
@@ -88,15 +112,18 @@ def _markdown(tables: dict, results: dict[str, dict[str, list[FtcFlightResult]]]
               wall_s: float, trials: int) -> str:
     lines = [f"# Octorotor FTC (thesis ch5) — ours vs thesis, mean of {trials} trial(s)", ""]
     for sc in results:
-        lines += [f"## {sc}", "", "| strategy | " + " | ".join(METRICS) + " |",
-                  "|---|" + "---|" * len(METRICS)]
+        thesis = tables["thesis"].get(sc)
+        metrics = METRICS if thesis is not None else METRICS + BEYOND_METRICS
+        if sc == next((s for s in results if s in BEYOND), None):
+            lines += ["# Beyond the thesis (issue 4): no thesis values", ""]
+        lines += [f"## {sc}", "", "| strategy | " + " | ".join(metrics) + " |",
+                  "|---|" + "---|" * len(metrics)]
         for st in results[sc]:
-            ours = tables[sc][st]
-            theirs = tables["thesis"][sc][st]
             lines.append(f"| {_ROWS[st]} (ours) | "
-                         + " | ".join(_fmt(ours[m]) for m in METRICS) + " |")
-            lines.append(f"| {_ROWS[st]} (thesis) | "
-                         + " | ".join(_fmt(theirs[m]) for m in METRICS) + " |")
+                         + " | ".join(_fmt(tables[sc][st][m]) for m in metrics) + " |")
+            if thesis is not None:
+                lines.append(f"| {_ROWS[st]} (thesis) | "
+                             + " | ".join(_fmt(thesis[st][m]) for m in metrics) + " |")
         lines += ["", "FDI detection delay per failure (s, mean / max over trials; "
                   "— = missed in a trial):", ""]
         for st, rs in results[sc].items():
@@ -117,7 +144,7 @@ def _markdown(tables: dict, results: dict[str, dict[str, list[FtcFlightResult]]]
 
 
 def _plots(out: Path, scenario: str, results: dict[str, list[FtcFlightResult]],
-           failures: list[float]) -> None:
+           failures: list[float], faults: list[str]) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -149,7 +176,7 @@ def _plots(out: Path, scenario: str, results: dict[str, list[FtcFlightResult]],
     ax.set_ylabel("altitude (m)")
     ax.set_xlim(15, results[names[0]][0].t[-1])
     ax.legend()
-    ax.set_title(f"{scenario}: trial-mean altitude, failures of motors 6, 2, 4, 8 (dotted)")
+    ax.set_title(f"{scenario}: trial-mean altitude, motor faults {', '.join(faults)} (dotted)")
     fig.tight_layout()
     fig.savefig(out / f"altitude_{scenario}.png", dpi=100)
     plt.close(fig)
@@ -158,9 +185,11 @@ def _plots(out: Path, scenario: str, results: dict[str, list[FtcFlightResult]],
 def reproduce_ftc(out_dir: str | Path, trials: int = 10, seed: int = 0,
                   progress: Callable[[str], None] | None = None,
                   scenarios: tuple[str, ...] = SCENARIOS, duration_s: float | None = None,
-                  workers: int = 2) -> dict:
+                  workers: int = 2, beyond: bool = False) -> dict:
     """Run the experiments and write the outputs (module docstring); returns tables.json's
-    content. ``duration_s`` shortens every flight (its window is clipped to it: for tests)."""
+    content. ``duration_s`` shortens every flight (its window is clipped to it: for tests);
+    ``beyond`` adds the :data:`BEYOND` scenarios."""
+    scenarios = tuple(scenarios) + (BEYOND if beyond else ())
     if trials < 1:
         raise ValueError(f"trials must be ≥ 1, got {trials}")
     out = Path(out_dir)
@@ -170,9 +199,8 @@ def reproduce_ftc(out_dir: str | Path, trials: int = 10, seed: int = 0,
         _, spec = load_ftc_scenario(sc)
         if duration_s is not None:
             lo, hi = spec.window_s
-            spec = FtcFlightSpec(spec.trajectory, spec.faults, spec.wind, duration_s,
-                                 (min(lo, duration_s / 2), min(hi, duration_s)), spec.position,
-                                 spec.position_rate_hz, spec.noise)
+            spec = replace(spec, duration_s=duration_s,
+                           window_s=(min(lo, duration_s / 2), min(hi, duration_s)))
         specs[sc] = spec
     jobs = [(sc, specs[sc], st, seed + k) for sc in scenarios for st in STRATEGIES
             for k in range(trials)]
@@ -187,10 +215,12 @@ def reproduce_ftc(out_dir: str | Path, trials: int = 10, seed: int = 0,
                          f"rms {np.round(r.rms_m, 3).tolist()} m, "
                          f"{r.steps_per_s:.0f} steps/s")
     wall = time.perf_counter() - wall
-    tables = {sc: {st: _summary(rs) for st, rs in results[sc].items()} for sc in scenarios}
+    tables = {sc: {st: (_beyond_summary(rs) if sc in BEYOND else _summary(rs))
+                   for st, rs in results[sc].items()} for sc in scenarios}
     tables["thesis"] = thesis_tables()
     (out / "tables.json").write_text(json.dumps(tables, indent=2) + "\n")
     (out / "tables.md").write_text(_markdown(tables, results, wall, trials))
     for sc in scenarios:
-        _plots(out, sc, results[sc], [f.start for f in specs[sc].faults])
+        _plots(out, sc, results[sc], [f.start for f in specs[sc].faults],
+               [f"{f.target} {f.kind} {f.start:g} s" for f in specs[sc].faults])
     return tables

@@ -21,6 +21,12 @@ thesis's two rules do what it says: the STSMC's ``w_i = 1/l_i`` (§5.1.1) gives 
 saturation raise the penalty of a motor about to saturate. A motor with ``l_i = 0`` is always
 commanded 0, whatever its weight.
 
+Cost. The closed form's factorisation (the weighted pseudo-inverse of B·L, one SVD) depends
+only on the effectiveness and the weights, which change when the FDI reports, not every step:
+it is cached for the last (effectiveness, weights) pair, so a step is one 8×4 product unless
+eq 5.28 reweights a motor near saturation (then a second pseudo-inverse) or the bounded solver
+runs.
+
 Solution path. The closed form (eq 3.80, with the eq 5.28 reweighting when configured) is used
 whenever it respects the bounds. Otherwise (``saturated``) a bounded exact solver takes over:
 :func:`scipy.optimize.lsq_linear` finds commands within the bounds whose wrench is closest to
@@ -38,7 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import lsq_linear
 
-from companion.model.airframe import weighted_min_norm
+from companion.model.airframe import weighted_min_norm, weighted_pseudo_inverse
 from companion.model.params import VehicleParams
 
 #: Virtual inputs are [T, τx, τy, τz].
@@ -118,6 +124,7 @@ class Allocator:
         self.anti_saturation = anti_saturation
         self.tol = tol
         self._row_scale = 1.0 / np.linalg.norm(b, axis=1)   # makes thrust and torques comparable
+        self._cached: tuple[bytes, _Configuration] | None = None
 
     @classmethod
     def from_vehicle(cls, params: VehicleParams,
@@ -146,18 +153,19 @@ class Allocator:
         if not (np.all(np.isfinite(target)) and np.all((l >= 0.0) & (l <= 1.0))
                 and np.all(w > 0.0)):
             raise ValueError("v must be finite, effectiveness in [0, 1] and weights > 0")
-        used = (l > 0.0) & np.isfinite(w)
-        bl = self.b[:, used] * l[used]                                  # B·L, eq 3.74
+        config = self._configuration(l, w)
+        used, bl, penalty = config.used, config.bl, config.penalty
         lo, hi = self.u_min[used], self.u_max[used]
         commands = np.zeros(n)
         if not np.any(used):
             return Allocation(commands, np.zeros(N_VIRTUAL), saturated=False,
                               feasible=not np.any(target))
-        penalty = w[used]
-        closed = weighted_min_norm(bl, target, 1.0 / penalty)                 # eq 3.80
+        closed = config.projection @ target                                   # eq 3.80
         if self.anti_saturation is not None:                                  # Ŵ = Ξ·W·Ξ, eq 5.28
-            penalty = penalty * self.anti_saturation.factors(closed, hi) ** 2
-            closed = weighted_min_norm(bl, target, 1.0 / penalty)
+            xi = self.anti_saturation.factors(closed, hi)
+            if np.any(xi != 1.0):
+                penalty = penalty * xi ** 2
+                closed = weighted_min_norm(bl, target, 1.0 / penalty)
         margin = self.tol * (hi - lo)
         if (self._reaches(bl @ closed, target) and np.all(closed >= lo - margin)
                 and np.all(closed <= hi + margin)):
@@ -171,10 +179,32 @@ class Allocator:
         commands[used] = _active_set(bl, goal, penalty, lo, hi, start, self.tol)
         return Allocation(commands, self.b @ (l * commands), saturated=True, feasible=feasible)
 
+    def _configuration(self, l: np.ndarray, w: np.ndarray) -> "_Configuration":
+        """The usable motors, B·L, penalty and eq 3.80 projection of (l, w), cached."""
+        key = l.tobytes() + w.tobytes()
+        if self._cached is None or self._cached[0] != key:
+            used = (l > 0.0) & np.isfinite(w)
+            bl = self.b[:, used] * l[used]                              # B·L, eq 3.74
+            penalty = w[used]
+            projection = weighted_pseudo_inverse(bl, 1.0 / penalty)     # eq 3.80, G = W⁻¹
+            self._cached = (key, _Configuration(used, bl, penalty, projection))
+        return self._cached[1]
+
     def _reaches(self, achieved: np.ndarray, target: np.ndarray) -> bool:
         """Whether ``achieved`` equals ``target`` to ``tol`` (rows normalised as B's)."""
         error = np.linalg.norm(self._row_scale * (achieved - target))
         return bool(error <= self.tol * max(1.0, float(np.linalg.norm(self._row_scale * target))))
+
+
+@dataclass(frozen=True)
+class _Configuration:
+    """What eq 3.80 needs for one (effectiveness, weights) pair: the usable motors, B·L over
+    them, their penalty and the projection ``u* = projection·v`` (n_used × 4)."""
+
+    used: np.ndarray
+    bl: np.ndarray
+    penalty: np.ndarray
+    projection: np.ndarray
 
 
 def _active_set(b: np.ndarray, v: np.ndarray, penalty: np.ndarray, lo: np.ndarray,

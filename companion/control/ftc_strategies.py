@@ -15,9 +15,13 @@ All three share the integral sliding surface and the initial gains (eq 3.72, 5.3
   ``F_max·|B_{:,j}|`` = [η S F_max, η S F_max·l√2/2 (×2), τ_max] and is weighted by the
   estimated loss ``1 − l̂_j`` (the bound of eq 5.11 / 5.27; eq 5.19's ``l_j`` is the loss).
 * :class:`Multiplexing` — offline control mixing (§5.1.2): the failure set reported by the FDI
-  selects the precomputed reallocation of the mixing table and the gains of Table 5.6 for that
-  number of failures. The table covers complete failures only: a partial loss leaves the
-  configuration unchanged (the thesis's strategy has no entry for it).
+  selects the precomputed reallocation of the mixing table (the affine map
+  ``u* = offset + P·v`` of :mod:`companion.control.mixing`, exact for every virtual input, not
+  only at hover; one 8×4 product per step, no solver, brought within the motor limits roll and
+  pitch first, then thrust, then yaw, :meth:`MixingEntry.allocate_within`) and the gains of
+  Table 5.6
+  for that number of failures. The table covers complete failures only: a partial loss leaves
+  the configuration unchanged (the thesis's strategy has no entry for it).
 * :class:`Asmca` — adaptive SMC allocation (eq 5.31–5.32), no FDI: ``Υ̂_i = ρ̂_i/g_i`` with the
   dimensionless ρ̂_i adapted by ``ρ̂̇_i = −γ_i·(a_i − K_i·sat)·s_Δi`` (eq 5.32; sign checked by
   the Lyapunov function ½s_Δ² + l/(2γ)·ρ̃²), projected onto ``rho_range``, allocated over all
@@ -187,10 +191,10 @@ class Stsmc(FtcStrategy):
 class Multiplexing(FtcStrategy):
     """Offline control mixing with per-configuration gains (§5.1.2, Table 5.6).
 
-    The nominal (fault-free, W = I) allocation of the virtual input is scaled per motor by the
-    table entry of the failed set (``F'_i = g_i·F_i``, thesis form, exact at hover). A failure
-    set the table marks infeasible (or does not cover) keeps the last feasible configuration
-    and sets :attr:`beyond_tolerance` (thesis §5.3.4: the vehicle knows it is past its limit).
+    The table entry of the failed set (the nominal entry while none has failed) maps the
+    virtual input to the motor thrusts within [0, f_max]. A failure set the table marks
+    infeasible (or does not cover) keeps the last feasible configuration and sets
+    :attr:`beyond_tolerance` (thesis §5.3.4: the vehicle knows it is past its limit).
     """
 
     name = "multiplexing"
@@ -198,14 +202,13 @@ class Multiplexing(FtcStrategy):
     def __init__(self, vehicle: VehicleParams, config: FtcConfig, table: MixingTable) -> None:
         super().__init__(vehicle, config)
         self.table = table
-        self.allocator = Allocator.from_vehicle(vehicle)
         self.beyond_tolerance = False
-        self._entry: MixingEntry | None = None
+        self._entry: MixingEntry = table.nominal
 
     def reset(self) -> None:
         super().reset()
         self.beyond_tolerance = False
-        self._entry = None
+        self._entry = self.table.nominal
 
     def _reconfigure(self, failed: frozenset[int]) -> None:
         try:
@@ -226,10 +229,7 @@ class Multiplexing(FtcStrategy):
         terms = self.law.update(state, reference, dt, gains)
         u = (terms.a - gains.K * terms.sat) / terms.g                       # eq 5.5
         self.virtual_input = u
-        nominal = self.allocator.allocate(u).commands
-        if self._entry is None:
-            return nominal
-        return np.clip(self._entry.apply(nominal), 0.0, self.vehicle.rotor.f_max_n)
+        return self._entry.allocate_within(u, self.vehicle.rotor.f_max_n)
 
 
 class Asmca(FtcStrategy):

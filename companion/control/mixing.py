@@ -2,11 +2,23 @@
 
 Owns the lookup table of the multiplexing strategy: for every combination of complete motor
 failures leaving at least four motors (C(8,1)+C(8,2)+C(8,3)+C(8,4) = 8+28+56+70 = 162), a
-static reallocation in the thesis's form — per-motor gains ``F'_i = g_i·F_i`` applied to the
-nominal commands, ``g_i = 0`` for a failed motor — solved offline by
-:class:`~companion.control.allocation.Allocator`, and the combination's symmetry class.
+static reallocation solved offline by :class:`~companion.control.allocation.Allocator`, and
+the combination's symmetry class. Each entry holds two forms of it:
 
-Solution. ``F'`` is the bounded minimum-norm allocation (eq 3.79, W = I, bounds eq 3.75) of
+* the thesis's: per-motor gains ``F'_i = g_i·F_i`` on the nominal hover commands
+  (``g_i = 0`` for a failed motor), what Tables 5.2–5.4 and eq 5.30 print; exact at hover only;
+* the one the strategy flies with, valid for every virtual input: the affine map
+  ``u* = offset + P·v`` (v = [T, τx, τy, τz], N and N·m, FRD; u* per-motor thrust, N), with P
+  (8×4) the minimum-norm right inverse (eq 3.80, W = I) of B restricted to the motors free at
+  hover — healthy and strictly inside their bounds — and ``offset`` the motors held at a bound
+  (with their share of v removed), so that ``B·u* = v`` for every v and the hover commands are
+  ``u*`` of the hover wrench. Where the free motors cannot span the four axes (hover on the
+  edge of the attainable set, ``controllable`` false) P spans all the healthy motors; where
+  even those cannot (two coaxial pairs on opposite arms, e.g. 1&2&5&6: no torque across that
+  diagonal) ``u*`` reaches the least-squares closest v. At run
+  time this is one 8×4 product and a clip to the bounds (thesis §5.1.2: no solver in flight).
+
+Hover solution. ``F'`` is the bounded minimum-norm allocation (eq 3.79, W = I, bounds eq 3.75) of
 the hover wrench ``[m·g, 0, 0, 0]`` with the failed motors at 0 and ``0 ≤ F'_i ≤ f_max``;
 ``g_i = F'_i / F_hover`` with ``F_hover`` the nominal (all motors healthy) hover thrust. At
 hover all nominal commands are equal, so minimising ``Σ F'_i²`` is minimising the change
@@ -56,18 +68,20 @@ import argparse
 import hashlib
 import itertools
 import json
+import math
 import shlex
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 from scipy.optimize import linprog
 
-from companion.control.allocation import Allocator
-from companion.model.airframe import Airframe
+from companion.control.allocation import N_VIRTUAL, Allocator
+from companion.model.airframe import Airframe, weighted_pseudo_inverse
 from companion.model.params import VehicleParams, load_named_vehicle
 
 #: The vehicle and the smallest number of healthy motors the table covers (thesis §5.1.2).
@@ -133,15 +147,20 @@ def symmetry_classes(sets: Sequence[frozenset[int]],
 
 @dataclass(frozen=True)
 class MixingEntry:
-    """One failure combination: ``F'_i = gains[i-1]·F_i`` (nominal → reconfigured commands).
+    """One failure combination (motors numbered as the thesis, module docstring).
 
-    ``gains`` is None when ``feasible`` is false; ``torque_authority_nm`` are the largest
-    torques (N·m, FRD) reachable at hover thrust along :data:`AUTHORITY_AXES`.
+    ``gains``: the thesis form, ``F'_i = gains[i-1]·F_i`` at hover; ``allocation`` (8 rows of
+    4, N of motor thrust per N or N·m) and ``offset`` (8, N): the reconfigured allocation
+    ``u* = offset + allocation·v``. All three are None when ``feasible`` is false;
+    ``torque_authority_nm`` are the largest torques (N·m, FRD) reachable at hover thrust along
+    :data:`AUTHORITY_AXES` (None for the nominal entry, whose ``failed`` is empty).
     """
 
     failed: frozenset[int]
     feasible: bool
     gains: tuple[float, ...] | None
+    allocation: tuple[tuple[float, ...], ...] | None
+    offset: tuple[float, ...] | None
     symmetry_class: int
     torque_authority_nm: tuple[float, ...] | None
 
@@ -150,34 +169,79 @@ class MixingEntry:
         """Feasible with torque authority in all six directions at hover."""
         return self.torque_authority_nm is not None and min(self.torque_authority_nm) > 0.0
 
-    def apply(self, nominal: Sequence[float]) -> np.ndarray:
-        """Reconfigured commands from the nominal ones (thesis form, exact at hover)."""
-        if self.gains is None:
+    @cached_property
+    def _affine(self) -> tuple[np.ndarray, np.ndarray]:
+        if self.allocation is None or self.offset is None:
             raise ValueError(f"no reallocation for failed motors {sorted(self.failed)}")
-        return np.asarray(self.gains) * np.asarray(nominal, dtype=float)
+        return np.array(self.allocation), np.array(self.offset)
+
+    def allocate(self, v: np.ndarray) -> np.ndarray:
+        """Per-motor thrusts (N) ``offset + P·v`` for the virtual input ``v`` = [T, τx, τy, τz]
+        (N, N·m, FRD), unbounded (see :meth:`allocate_within`)."""
+        p, offset = self._affine
+        return offset + p @ v
+
+    def allocate_within(self, v: np.ndarray, u_max: float) -> np.ndarray:
+        """Per-motor thrusts (N) in [0, ``u_max``] for ``v``: roll and pitch first, then thrust,
+        then yaw (ArduPilot's mixer priorities).
+
+        ``u* = offset + P·v`` is linear in each input: with the roll and pitch torques kept, the
+        thrust T is moved to the nearest value that keeps every motor within its bounds at zero
+        yaw torque, then the yaw torque to the nearest value that still does. When no thrust
+        fits the roll and pitch torques, T is the middle of the least-violating range, yaw is
+        dropped and the commands are clipped. A few 8-vector operations per call.
+        """
+        p, offset = self._affine
+        base = offset + p[:, 1:3] @ v[1:3]
+        lo, hi = _range(base, p[:, 0], u_max)
+        fits = lo <= hi
+        base = base + p[:, 0] * (min(max(float(v[0]), lo), hi) if fits else 0.5 * (lo + hi))
+        if fits:
+            lo, hi = _range(base, p[:, 3], u_max)
+            base = base + p[:, 3] * min(max(float(v[3]), lo), max(lo, hi))
+        return np.clip(base, 0.0, u_max)
 
     def to_json(self) -> dict:
         return {"failed": sorted(self.failed), "feasible": self.feasible,
-                "gains": None if self.gains is None else list(self.gains),
-                "class": self.symmetry_class,
-                "torque_authority_nm": (None if self.torque_authority_nm is None
-                                        else list(self.torque_authority_nm))}
+                "gains": _listed(self.gains), "class": self.symmetry_class,
+                "torque_authority_nm": _listed(self.torque_authority_nm),
+                "offset": _listed(self.offset),
+                "allocation": (None if self.allocation is None
+                               else [list(row) for row in self.allocation])}
 
     @classmethod
     def from_json(cls, d: dict) -> "MixingEntry":
-        def vector(key: str) -> tuple[float, ...] | None:
-            return None if d[key] is None else tuple(float(x) for x in d[key])
-        return cls(frozenset(d["failed"]), bool(d["feasible"]), vector("gains"), int(d["class"]),
-                   vector("torque_authority_nm"))
+        def vector(x: list | None) -> tuple[float, ...] | None:
+            return None if x is None else tuple(float(v) for v in x)
+        allocation = (None if d["allocation"] is None
+                      else tuple(tuple(float(v) for v in row) for row in d["allocation"]))
+        return cls(frozenset(d["failed"]), bool(d["feasible"]), vector(d["gains"]), allocation,
+                   vector(d["offset"]), int(d["class"]), vector(d["torque_authority_nm"]))
+
+
+def _listed(x: tuple[float, ...] | None) -> list[float] | None:
+    return None if x is None else list(x)
+
+
+def _range(base: np.ndarray, direction: np.ndarray, u_max: float) -> tuple[float, float]:
+    """[lo, hi] of x with 0 ≤ base + direction·x ≤ u_max for every motor that x moves
+    (lo > hi: no such x)."""
+    moving = np.abs(direction) > 1e-12
+    b, c = base[moving], direction[moving]
+    lo = np.where(c > 0.0, -b, u_max - b) / c
+    hi = np.where(c > 0.0, u_max - b, -b) / c
+    return float(np.max(lo, initial=-math.inf)), float(np.min(hi, initial=math.inf))
 
 
 @dataclass(frozen=True)
 class MixingTable:
-    """The offline mixing lookup table (thesis motor numbers 1–8)."""
+    """The offline mixing lookup table (thesis motor numbers 1–8); ``nominal`` is the
+    fault-free allocation (no failed motor, symmetry class 0) in the same affine form."""
 
     vehicle: str
     inputs_sha256: str
     command: str
+    nominal: MixingEntry
     entries: dict[frozenset[int], MixingEntry]
 
     @classmethod
@@ -188,7 +252,7 @@ class MixingTable:
         doc = json.loads(source.read_text(encoding="utf-8"))
         entries = [MixingEntry.from_json(e) for e in doc["entries"]]
         return cls(doc["vehicle"], doc["inputs_sha256"], doc["command"],
-                   {e.failed: e for e in entries})
+                   MixingEntry.from_json(doc["nominal"]), {e.failed: e for e in entries})
 
     def lookup(self, failed: frozenset[int]) -> MixingEntry:
         """The entry of a set of failed motors; KeyError when the table does not cover it."""
@@ -227,13 +291,50 @@ def _inputs(params: VehicleParams) -> dict:
             "effectiveness_matrix": params.effectiveness_matrix().tolist()}
 
 
+def reallocation(b: np.ndarray, hover_n: np.ndarray, healthy: np.ndarray, u_min: np.ndarray,
+                 u_max: np.ndarray, wrench: np.ndarray,
+                 tol: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
+    """(P, offset) of the affine allocation ``u* = offset + P·v`` (module docstring).
+
+    ``b`` is B (4×n, per N of thrust), ``hover_n`` the bounded hover commands (N) reaching
+    ``wrench`` ([T, τx, τy, τz], N and N·m), ``healthy`` the usable motors, ``u_min``/``u_max``
+    the bounds (N). P (n×4) is the minimum-norm right inverse of B over the motors free at
+    hover (eq 3.80 with W = I), or over all the healthy ones if the free ones have rank < 4.
+    """
+    margin = tol * (u_max - u_min)
+    free = healthy & (hover_n > u_min + margin) & (hover_n < u_max - margin)
+    cols = free if np.linalg.matrix_rank(b[:, free]) == N_VIRTUAL else healthy
+    p = np.zeros((b.shape[1], N_VIRTUAL))
+    p[cols] = weighted_pseudo_inverse(b[:, cols])
+    return p, hover_n - p @ wrench
+
+
+def _rounded(x: np.ndarray) -> tuple[float, ...]:
+    return tuple(round(float(v), DECIMALS) + 0.0 for v in x)
+
+
+def _entry(failed: frozenset[int], hover_n: np.ndarray | None, params: VehicleParams,
+           allocator: Allocator, symmetry_class: int) -> MixingEntry:
+    """The entry of ``failed`` from its bounded hover commands (None: infeasible)."""
+    if hover_n is None:
+        return MixingEntry(failed, False, None, None, None, symmetry_class, None)
+    healthy = np.array([i + 1 not in failed for i in range(params.n_motors)])
+    wrench = np.array([params.weight_n, 0.0, 0.0, 0.0])
+    b = allocator.b
+    p, offset = reallocation(b, hover_n, healthy, allocator.u_min, allocator.u_max, wrench)
+    authority = (_torque_authority(b[:, healthy], params.weight_n, params.rotor.f_max_n)
+                 if failed else None)
+    return MixingEntry(failed, True, _rounded(hover_n / params.hover_thrusts_n()),
+                       tuple(_rounded(row) for row in p), _rounded(offset), symmetry_class,
+                       authority)
+
+
 def build_table(params: VehicleParams, command: str) -> MixingTable:
     """Solve every combination of :func:`combinations` for ``params`` (coaxial X8 geometry)."""
     hover = params.hover_thrusts_n()
     if not np.allclose(hover, hover[0]):
         raise ValueError("the thesis's gain form needs equal nominal hover thrusts")
     allocator = Allocator.from_vehicle(params)
-    b = allocator.b
     wrench = np.array([params.weight_n, 0.0, 0.0, 0.0])
     sets = combinations(params.n_motors)
     classes = symmetry_classes(sets, symmetry_group(params.airframe))
@@ -241,13 +342,11 @@ def build_table(params: VehicleParams, command: str) -> MixingTable:
     for failed in sets:
         healthy = np.array([i + 1 not in failed for i in range(params.n_motors)])
         result = allocator.allocate(wrench, effectiveness=healthy.astype(float))
-        gains = authority = None
-        if result.feasible:
-            gains = tuple(round(float(g), DECIMALS) + 0.0 for g in result.commands / hover)
-            authority = _torque_authority(b[:, healthy], params.weight_n, params.rotor.f_max_n)
-        entries[failed] = MixingEntry(failed, result.feasible, gains, classes[failed], authority)
+        entries[failed] = _entry(failed, result.commands if result.feasible else None, params,
+                                 allocator, classes[failed])
+    nominal = _entry(frozenset(), hover, params, allocator, 0)
     digest = hashlib.sha256(json.dumps(_inputs(params), sort_keys=True).encode()).hexdigest()
-    return MixingTable(params.name, digest, command, entries)
+    return MixingTable(params.name, digest, command, nominal, entries)
 
 
 def to_json(table: MixingTable, params: VehicleParams) -> str:
@@ -256,8 +355,10 @@ def to_json(table: MixingTable, params: VehicleParams) -> str:
     for e in table.entries.values():
         reps.setdefault(e.symmetry_class, sorted(e.failed))
     doc = {
-        "description": "Offline control mixing (thesis §5.1.2): F'_i = gains[i-1]·F_i at hover, "
-                       "motors numbered as the thesis; see companion/control/mixing.py.",
+        "description": "Offline control mixing (thesis §5.1.2): F'_i = gains[i-1]·F_i at hover "
+                       "(thesis form) and u* = offset + allocation·v for every virtual input "
+                       "v = [T, τx, τy, τz]; motors numbered as the thesis; see "
+                       "companion/control/mixing.py.",
         "command": table.command,
         "vehicle": table.vehicle,
         "inputs_sha256": table.inputs_sha256,
@@ -266,6 +367,7 @@ def to_json(table: MixingTable, params: VehicleParams) -> str:
                     "reversed by mirrors)",
         "authority_axes": list(AUTHORITY_AXES),
         "classes": [reps[k] for k in sorted(reps)],
+        "nominal": table.nominal.to_json(),
         "entries": [e.to_json() for e in table.entries.values()],
     }
     parts = []

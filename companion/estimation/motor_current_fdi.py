@@ -4,8 +4,15 @@ This module owns :class:`CurrentDetector`. Per motor i:
 
 * expected current ``I_exp,i = expected_current_a(f(PWM_i))`` (:mod:`companion.model.esc`,
   the model the simulator's ESCs follow) of the thrust the rotor map gives for the commanded
-  PWM (SERVO_OUTPUT_RAW), passed through the ESC's own current filter (first-order,
-  ``expected_time_constant_s``) so that a command step is not read as a loss;
+  PWM (SERVO_OUTPUT_RAW) *after the motor's own first-order lag* (the vehicle's
+  ``motor_time_constant_s``, SPEC §2: the rotor follows the command in PWM, and thrust and
+  current are convex in PWM), passed through the ESC's own current filter (first-order,
+  ``expected_time_constant_s``) so that a command step is not read as a loss. Without the
+  motor lag, commands that chatter between the motor limits — what the FTC laws produce once
+  the remaining motors saturate — give an expected current well above the drawn one (the mean
+  of f(PWM)^1.5 over the raw commands exceeds that of the lagged ones, Jensen's inequality):
+  measured in ftc_hover after three failures, a healthy motor read l ≈ 0.56 and was declared
+  partially lost;
 * measured current ``I_meas,i`` from ESC telemetry;
 * effectiveness estimate ``l_i = I_meas,i / I_exp,i`` (SPEC §6), low-passed
   (``ratio_time_constant_s``), read only while ``I_exp,i ≥ min_expected_current_a`` (at idle
@@ -36,6 +43,7 @@ class CurrentDetector:
         self._rotor = vehicle.rotor
         n = vehicle.n_motors
         self.classifier = MotorClassifier(decision, vehicle.servo_map, "current")
+        self._motor = [LowPass(vehicle.motor_time_constant_s) for _ in range(n)]   # PWM, µs
         self._expected = [LowPass(config.expected_time_constant_s) for _ in range(n)]
         self._ratio = [LowPass(config.ratio_time_constant_s) for _ in range(n)]
         self._live_since: list[float | None] = [None] * n
@@ -43,10 +51,11 @@ class CurrentDetector:
         self.estimate: list[float | None] = [None] * n   # latest filtered l_i, when meaningful
 
     def on_pwm(self, sample: MotorPwmSample) -> None:
-        """Advance each motor's expected current (A) to the new command."""
+        """Advance each motor's lagged command and expected current (A) to the new command."""
         c = self._config
-        for lowpass, pwm in zip(self._expected, sample.pwm_us, strict=True):
-            current = expected_current_a(self._rotor.thrust_n(pwm), self._rotor.f_max_n,
+        for motor, lowpass, pwm in zip(self._motor, self._expected, sample.pwm_us, strict=True):
+            lagged = float(motor.update(sample.t, pwm))
+            current = expected_current_a(self._rotor.thrust_n(lagged), self._rotor.f_max_n,
                                          c.idle_current_a, c.max_current_a)
             lowpass.update(sample.t, float(current))
 

@@ -144,5 +144,11 @@ def weighted_min_norm(b: np.ndarray, virtual_input: Sequence[float],
     degenerate set of motors). :mod:`companion.control.allocation` adds the bounds and the
     fault-dependent weights.
     """
+    return weighted_pseudo_inverse(b, gains) @ np.asarray(virtual_input, dtype=float)
+
+
+def weighted_pseudo_inverse(b: np.ndarray, gains: Sequence[float] | None = None) -> np.ndarray:
+    """The n×4 matrix ``G^½·(B·G^½)⁺`` of :func:`weighted_min_norm` (eq 3.80), to reuse
+    while B and G do not change."""
     root = np.ones(b.shape[1]) if gains is None else np.sqrt(np.asarray(gains, dtype=float))
-    return root * (np.linalg.pinv(b * root) @ np.asarray(virtual_input, dtype=float))
+    return root[:, None] * np.linalg.pinv(b * root)

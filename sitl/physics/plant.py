@@ -4,8 +4,18 @@ One :meth:`Plant.step` advances the plant by ``dt`` (≥ 400 Hz in the world):
 
 1. motors — each PWM command is saturated to the rotor's range and passed through the motor's
    first-order lag (exact discretisation ``x += (1 − e^(−dt/τ))·(u − x)``, held over the step);
-   a stuck motor keeps its lagged command; each motor's thrust and torque are scaled by its
-   effectiveness l_i (SPEC §6, 0 = complete failure);
+   a stuck motor keeps its lagged command. A motor of effectiveness l_i (SPEC §6, 0 = complete
+   failure) drives its rotor with l_i times the healthy torque τ_h (its current, which the ESC
+   reports, is l_i times the healthy one at once, :mod:`sitl.sensors.esc`); the frame feels
+   that motor torque, ``l_i·τ_h``. The rotor's speed ω = r·ω_h (ω_h the healthy speed of the
+   lagged command) settles at ``r = √l_i``, where the drive equals the propeller's drag
+   ``k·ω²`` (``k = τ_h/ω_h²``). It gets there at once when r rises (the ESC drives it) but
+   *coasts* when r falls — a failed motor is not braked: ``J_R·ω̇ = l_i·τ_h − k·ω²``, i.e.
+   ``ṙ = (τ_h/(J_R·ω_h))·(l_i − r²)`` (J_R the rotor inertia), solved exactly over the step
+   (``r ← s·(r + s·T)/(s + r·T)``, ``s = √l_i``, ``T = tanh(a·s·dt)``; ``r/(1 + a·r·dt)`` for
+   l_i = 0). The thrust is ``r²·f_h``: after a complete failure at hover the Modulo-X8's
+   rotor (J_R = 6e-5 kg·m², ω_h ≈ 311 rad/s) is at half speed, a quarter of its thrust, after
+   J_R/(k·ω_h) ≈ 0.55 s, and the thrust and the reported rpm fall together;
 2. rigid body — :meth:`companion.model.rigid_body.RigidBody.derivative` (eq 2.24 / 4.1, full
    kinematics, no small angles) integrated by classical RK4, the quaternion renormalised after;
 3. ground — flat ground at NED z = 0 (the vehicle's reference point rests there). A vehicle at
@@ -54,6 +64,8 @@ class Plant:
         self._pwm_cmd = list(initial)
         self._pwm_state = list(initial)
         self._effectiveness = [1.0] * n
+        self._spin = [1.0] * n            # r_i = ω_i / ω_h,i (module docstring)
+        self._rotor_inertia = vehicle.rotor_inertia_kg_m2
         self._speed = [0.0] * n
         self._healthy_thrust = [0.0] * n
         self._thrust = [0.0] * n
@@ -87,16 +99,29 @@ class Plant:
                 self._pwm_state[i] += gain * (cmd - self._pwm_state[i])
             l_i = effectiveness[i]
             f, tau, omega = rotor.outputs(self._pwm_state[i])
+            r = self._coast(self._spin[i], l_i, tau, omega)
+            self._spin[i] = r
             self._healthy_thrust[i] = f
-            self._thrust[i] = l_i * f
+            self._thrust[i] = r * r * f
             self._effectiveness[i] = l_i
-            self._speed[i] = math.sqrt(l_i) * omega
-            thrusts.append(l_i * f)
+            self._speed[i] = r * omega
+            thrusts.append(r * r * f)
             torques.append(l_i * tau)
         airframe = self.vehicle.airframe
         wrench = airframe.wrench(thrusts, torques)
         omega_r = airframe.residual_rotor_speed(self._speed)
         self._integrate(wrench, force_ned, wind_ned, omega_r)
+
+    def _coast(self, r: float, l_i: float, tau_h: float, omega_h: float) -> float:
+        """Speed ratio r = ω/ω_h after one step towards √l_i (module docstring)."""
+        s = math.sqrt(l_i)
+        if r <= s or omega_h <= 0.0 or self._rotor_inertia <= 0.0:
+            return s
+        a = tau_h / (self._rotor_inertia * omega_h)      # (k·ω_h/J_R), 1/s
+        if s == 0.0:
+            return r / (1.0 + a * r * self.dt)
+        t = math.tanh(a * s * self.dt)
+        return s * (r + s * t) / (s + r * t)
 
     def _integrate(self, wrench: Sequence[float], force_ned: Sequence[float],
                    wind_ned: Sequence[float], omega_r: float) -> None:

@@ -28,8 +28,10 @@ class MotorTruth:
     """Per-motor truth (index 0 = motor 1 of the vehicle's own numbering).
 
     ``pwm_us`` is the commanded PWM, ``healthy_thrust_n`` what a healthy motor would give for its
-    lagged command, ``thrust_n`` what it gives after its effectiveness ``effectiveness``
-    (l_i of SPEC §6, 0 = complete failure), ``speed_rad_s`` its actual rotor speed.
+    lagged command, ``effectiveness`` the motor's l_i (SPEC §6, 0 = complete failure: the
+    fraction of the healthy drive torque and current it gives), ``thrust_n`` what the rotor
+    gives and ``speed_rad_s`` its actual speed (a failed rotor coasts down, see
+    :mod:`sitl.physics.plant`).
     """
 
     pwm_us: tuple[float, ...]

@@ -2,13 +2,16 @@
 
 Per motor i (SPEC §6):
 
-* rpm = |ω_i|·60/(2π) + white noise, from the rotor's actual speed;
+* rpm = |ω_i|·60/(2π) + white noise, from the rotor's actual speed (a failed rotor coasts
+  down over about a second, :mod:`sitl.physics.plant`);
 * current: the target ``I_target = l_i · expected_current_a(healthy_thrust_i)`` — what a
   healthy motor would draw for the same command (:mod:`companion.model.esc`, shared with the
-  companion's FDI), scaled by the motor's effectiveness l_i — is followed through a
-  first-order lag of time constant ``current_time_constant_s`` (the ESC's current filtering
-  and the rotor spinning down: after a complete failure the reading decays to zero in about
-  a second, as the thesis's ESCs did), plus white noise;
+  companion's FDI), scaled by the motor's effectiveness l_i: the motor's current is its drive
+  torque, which a failure removes at once (the coasting rotor draws none) — is followed
+  through a first-order lag of time constant ``current_time_constant_s``, the ESC's current
+  filtering (after a complete failure the reading decays to zero in about a second, as the
+  thesis's ESCs did, while the rotor's thrust and rpm fall on the same time scale), plus
+  white noise;
 * voltage and temperature: configured constants.
 
 Readings below zero (noise about a stopped motor) are clipped to 0. :meth:`EscTelemetry.measure`

@@ -2,7 +2,8 @@
 runner (companion/app/reproduce_ftc.py), on shortened timelines to stay fast.
 
 The four top-motor failures of ftc_hover (6, 2, 4, 8) are compressed to 3, 5.5, 8, 10.5 s
-(the FDI arms itself within the first seconds: ESC liveness 1 s, model detector 2 s).
+(the FDI arms itself within the first seconds: ESC liveness 1 s, model detector 2 s); the
+infeasible sequence of ftc_infeasible (1, 3, then 2: 1&2&3 has no solution) to 3, 5.5, 8 s.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from sitl.reproduce_ftc import METRICS, SCENARIOS, reproduce_ftc
+from sitl.reproduce_ftc import BEYOND, METRICS, SCENARIOS, reproduce_ftc
 from companion.control.ftc_strategies import STRATEGIES, load_ftc_config
 from companion.estimation.motor_fdi_config import load_named_motor_fdi_config
 from companion.faults import Fault
@@ -24,8 +25,9 @@ from sitl.sensors.suite import default_sensor_config_path, load_sensor_config
 FAILURES = ((6, 3.0), (2, 5.5), (4, 8.0), (8, 10.5))
 
 
-def _fly(strategy: str, faults: tuple[Fault, ...], duration_s: float):
-    _, spec = load_ftc_scenario("ftc_hover")
+def _fly(strategy: str, faults: tuple[Fault, ...], duration_s: float,
+         scenario: str = "ftc_hover"):
+    _, spec = load_ftc_scenario(scenario)
     spec = replace(spec, faults=faults, duration_s=duration_s, window_s=(1.0, duration_s))
     return fly(load_named_vehicle("modulo_x8"), load_sensor_config(default_sensor_config_path()),
                spec, load_ftc_config(), load_named_motor_fdi_config(), strategy, seed=3)
@@ -39,31 +41,50 @@ def test_each_strategy_hovers_fault_free(strategy: str) -> None:
     assert result.events == []
 
 
-@pytest.mark.parametrize("strategy", [
-    "stsmc", "asmca",
-    # Measured: with the table's hover-exact gains active, the next undetected failure (0.6 s
-    # of FDI delay) tips the vehicle over on this timeline (seed 3: crash at the 2nd failure).
-    pytest.param("multiplexing", marks=pytest.mark.xfail(
-        strict=True, reason="Multiplexing loses the X8 during an undetected 2nd failure")),
-])
+# Measured (seed 3, this timeline; max |error| over [1, 13] s, m): STSMC x 0.053 y 0.056
+# z 0.010; ASMCA 0.036 / 0.037 / 0.012; Multiplexing 0.052 / 0.055 / 0.742 — the altitude sags
+# after the 4th failure: with four motors left (thrust margin 1.15) its roll/pitch-first
+# clipping takes thrust while the undetected dead motor caps the others. Bounds: ≈ 3× the
+# horizontal errors, ≈ 4× the altitude ones, and never touching the ground.
+MAX_ERROR_M = {"stsmc": (0.2, 0.2, 0.05), "asmca": (0.2, 0.2, 0.05),
+               "multiplexing": (0.2, 0.2, 0.95)}
+
+
+@pytest.mark.parametrize("strategy", STRATEGIES)
 def test_each_strategy_survives_four_top_motor_failures(strategy: str) -> None:
     faults = tuple(Fault(f"motor{m}", "fail", start=t) for m, t in FAILURES)
     result = _fly(strategy, faults, 13.0)
-    # Measured (seed 3, this compressed timeline): altitude error ≤ 0.02 m for all three;
-    # horizontal max ≈ 0.04 m (ASMCA) to ≈ 1 m (Multiplexing: 0.6 s undetected per failure,
-    # see tables.md). Bounds: airborne and not diverging.
-    assert result.max_m[2] < 0.1, result.max_m
-    assert np.all(result.max_m[:2] < 2.0), result.max_m
-    assert -result.position[-1, 2] > 0.9
+    assert np.all(result.max_m < MAX_ERROR_M[strategy]), result.max_m
+    assert result.ground_contact is None
     delays = result.detection_delays_s()
+    # measured 0.7–0.9 s (ESC current filter τ = 0.3 s, rotor coasting, 10 Hz telemetry)
     assert all(d is not None and 0.0 < d < 1.5 for d in delays.values()), delays
+    # no event names a healthy motor (regression: chattering commands read as partial losses)
+    assert {e["motor"] for e in result.events} == {m for m, _ in FAILURES}, result.events
     if strategy == "asmca":
         return
     # After its detection every failed motor is commanded zero thrust (w = 1/l, eq 3.80/5.28
-    # for STSMC; the table's zero gain for Multiplexing).
+    # for STSMC; the table entry's zero rows of P and offset for Multiplexing).
     for motor, start in FAILURES:
         after = result.t >= start + delays[motor] + 0.05
         assert np.all(result.thrust_cmd[after, motor - 1] == 0.0), motor
+
+
+def test_infeasible_combination_is_detected_and_lands() -> None:
+    """1&3 is within tolerance (policy: report); 1&2&3 is not (thrust margin 0.57): the land
+    response comes from the FDI's estimates, the descent replaces the hover and the motors stop
+    at touchdown. Measured (seed 3): decided 1.15 s after the 3rd failure, on the ground 0.45 s
+    later at 7.6 m/s — falling from 5 m with 57 % of the weight in thrust, nothing brakes it."""
+    faults = tuple(Fault(f"motor{m}", "fail", start=t) for m, t in ((1, 3.0), (3, 5.5), (2, 8.0)))
+    result = _fly("stsmc", faults, 11.0, scenario="ftc_infeasible")
+    assert [r["action"] for r in result.responses] == ["report", "land"]
+    assert result.responses[0]["failed_motors"] == [1]
+    landing = result.landing
+    assert landing is not None and 8.0 < landing.decided_t < 9.5
+    assert landing.thrust_margin == pytest.approx(0.574, abs=0.01)
+    assert landing.touchdown_t is not None and landing.touchdown_t > landing.decided_t
+    assert result.ground_contact == (landing.touchdown_t, landing.touchdown_speed_m_s)
+    assert np.all(result.thrust_cmd[-1] == 0.0)
 
 
 def test_reproduce_writes_the_contract(tmp_path) -> None:
@@ -78,3 +99,6 @@ def test_reproduce_writes_the_contract(tmp_path) -> None:
     assert written["thesis"]["ftc_hover"]["multiplexing"]["rms_x_m"] == 0.0621
     for name in ("tables.md", "box_ftc_hover.png", "altitude_ftc_square.png"):
         assert (tmp_path / name).stat().st_size > 0
+    for name in BEYOND:                       # flown by reproduce_ftc(..., beyond=True)
+        _, spec = load_ftc_scenario(name)
+        assert spec.faults and spec.duration_s == 45.0

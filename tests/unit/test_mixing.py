@@ -103,12 +103,54 @@ def test_every_feasible_entry_balances_hover_within_limits(table: MixingTable, x
         if not entry.feasible:
             assert entry.gains is None
             continue
-        f = entry.apply(hover)
+        f = np.asarray(entry.gains) * hover
+        np.testing.assert_allclose(entry.allocate(hover_wrench(x8)), f, atol=1e-9)
         assert all(f[i - 1] == 0.0 for i in failed)
         assert np.all(f >= 0.0) and np.all(f <= x8.rotor.f_max_n * (1 + 1e-12)), failed
         u = b @ f
         assert u[0] == pytest.approx(x8.weight_n, rel=1e-9), failed
         assert np.all(np.abs(u[1:]) <= 1e-9 * x8.weight_n * np.abs(b[1:]).max()), failed
+
+
+def test_reallocation_reaches_every_virtual_input(table: MixingTable, x8: VehicleParams) -> None:
+    """B·(offset + P·v) = v for any v (not only hover) where the healthy motors span the four
+    axes (the others, two coaxial pairs on opposite arms, are not controllable), failed motors at
+    0; controllable entries stay within the motor bounds for a small ball about hover."""
+    b = x8.effectiveness_matrix()
+    rng = np.random.default_rng(0)
+    scale = np.array([x8.weight_n, 0.5, 0.5, 0.05])
+    for entry in [table.nominal, *table.entries.values()]:
+        if not entry.feasible:
+            assert entry.allocation is None and entry.offset is None
+            continue
+        healthy = [i for i in range(8) if i + 1 not in entry.failed]
+        spans = np.linalg.matrix_rank(b[:, healthy]) == 4
+        assert spans or not entry.controllable
+        for v in rng.normal(size=(5, 4)) * scale:
+            u = entry.allocate(v)
+            if spans:
+                np.testing.assert_allclose(b @ u, v, atol=1e-9 * x8.weight_n)
+            assert all(u[i - 1] == 0.0 for i in entry.failed)
+        if entry.controllable or not entry.failed:
+            near = entry.allocate(hover_wrench(x8) + 1e-3 * rng.normal(size=4) * scale)
+            assert np.all(near >= 0.0) and np.all(near <= x8.rotor.f_max_n), entry.failed
+
+
+def test_allocation_within_limits_keeps_roll_and_pitch_before_thrust_and_yaw(
+        table: MixingTable, x8: VehicleParams) -> None:
+    """Four top motors lost (2, 4, 6, 8: the bottom ones at 4.36 N of 5 at hover): a roll
+    torque the motors cannot add on top of the weight is kept, the thrust gives way, then yaw."""
+    b, f_max = x8.effectiveness_matrix(), x8.rotor.f_max_n
+    entry = table.lookup(frozenset({2, 4, 6, 8}))
+    v = np.array([x8.weight_n, 0.6, 0.0, 0.03])
+    assert np.max(entry.allocate(v)) > f_max                   # unbounded: out of the limits
+    u = entry.allocate_within(v, f_max)
+    assert np.all(u >= 0.0) and np.all(u <= f_max)
+    achieved = b @ u
+    np.testing.assert_allclose(achieved[1:3], v[1:3], atol=1e-9)   # roll and pitch kept
+    assert achieved[0] < v[0] and abs(achieved[3]) < v[3]          # thrust, then yaw yield
+    inside = np.array([x8.weight_n, 0.05, -0.05, 0.01])
+    np.testing.assert_allclose(entry.allocate_within(inside, f_max), entry.allocate(inside))
 
 
 def test_eq_5_30_one_failure_is_reproduced(table: MixingTable) -> None:
@@ -217,7 +259,7 @@ def test_lookup(table: MixingTable) -> None:
     with pytest.raises(KeyError):
         table.lookup(frozenset({1, 2, 3, 4, 5}))
     with pytest.raises(ValueError):
-        table.lookup(frozenset({1, 2, 3})).apply(np.ones(8))
+        table.lookup(frozenset({1, 2, 3})).allocate(np.ones(4))
 
 
 def test_packaged_file_equals_a_fresh_regeneration(tmp_path: Path) -> None:

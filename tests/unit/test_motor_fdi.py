@@ -276,3 +276,34 @@ def test_policy_refuses_bad_effectiveness() -> None:
         policy().evaluate([math.nan] + [1.0] * 7)
     with pytest.raises(ValueError, match="8 finite"):
         policy().evaluate([1.0] * 4)
+
+
+def test_chattering_commands_on_the_simulator_raise_no_partial_loss() -> None:
+    """Regression (measured in ftc_hover with the raised K_scale, STSMC after three failures):
+    commands that jump between the motor limits read l ≈ 0.56 on a healthy motor when the
+    expected current came from the raw PWM (convex thrust and current in PWM, the rotor lags
+    the command). With the motor lag in the expected current the healthy motors read l ≈ 1 and
+    a real partial loss (l = 0.5 on motor 2) is still reported with its estimate."""
+    from companion.estimation.motor_current_fdi import CurrentDetector
+    from companion.faults import Fault
+    from sitl.world import World
+
+    world = World(X8, load_sensor_config(default_sensor_config_path()), wind=None, seed=1,
+                  faults=(Fault("motor2", "effectiveness", start=6.0, value=(0.5,)),),
+                  position_ned=(0.0, 0.0, -50.0), pwm_us=hover_pwm())
+    detector = CurrentDetector(X8, CONFIG.current, CONFIG.decision)
+    rng = np.random.default_rng(2)
+    events = []
+    for _ in range(round(10.0 / world.dt)):
+        # steady hover for 3 s (the ESCs become trusted), then bang-bang about hover, as the
+        # saturated FTC laws command: ±300 µs (0.6 … 4.6 N) per step
+        chatter = np.where(rng.random(8) < 0.5, -300.0, 300.0) if world.t >= 3.0 else 0.0
+        pwm = tuple(np.asarray(hover_pwm()) + chatter)
+        samples = world.step(pwm)
+        detector.on_pwm(MotorPwmSample(world.t, 0, pwm))
+        events += [e for s in samples if isinstance(s, EscSample)
+                   if (e := detector.on_esc(s)) is not None]
+    assert [(e.motor, e.kind) for e in events] == [(2, "partial")]
+    assert events[0].effectiveness == pytest.approx(0.5, abs=0.1)
+    healthy = [l for i, l in enumerate(detector.estimate) if i != 1]
+    assert min(healthy) > 0.85, detector.estimate

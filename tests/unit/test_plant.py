@@ -138,14 +138,31 @@ def test_motor_lag_is_first_order(x8: VehicleParams) -> None:
     assert reached == pytest.approx(1 - math.exp(-1), abs=1e-9)
 
 
-def test_failed_motor_loses_thrust_and_stuck_motor_holds(x8: VehicleParams) -> None:
+@pytest.mark.parametrize("level", [0.0, 0.5])
+def test_failed_rotor_coasts_down_under_its_drag(x8: VehicleParams, level: float) -> None:
+    """J_R·ω̇ = l·τ_h − k·ω² (plant docstring): for l = 0, ω = ω_h/(1 + t/t½) with
+    t½ = J_R/(k·ω_h); the thrust is (ω/ω_h)²·f_h and settles at l·f_h; the frame's yaw torque
+    (the motor's) drops at once."""
     plant, pwm = hover_plant(x8)
+    fly(plant, pwm, 0.1)
+    f_h, tau_h, omega_h = x8.rotor.outputs(plant._pwm_state[5])  # noqa: SLF001 - lagged command
     eff = [1.0] * 8
-    eff[5] = 0.0  # motor 6 fails
-    fly(plant, pwm, 0.01, effectiveness=eff)
+    eff[5] = level  # motor 6
+    t_half = x8.rotor_inertia_kg_m2 / (tau_h / omega_h)
+    fly(plant, pwm, t_half, effectiveness=eff)
     motors = plant.motors()
-    assert motors.thrust_n[5] == 0.0 and motors.speed_rad_s[5] == 0.0
-    assert motors.healthy_thrust_n[5] > 2.0
+    assert motors.healthy_thrust_n[5] == pytest.approx(f_h)
+    if level == 0.0:
+        ratio = 1.0 / (1.0 + round(t_half * RATE_HZ) / RATE_HZ / t_half)
+        assert motors.speed_rad_s[5] == pytest.approx(ratio * omega_h, rel=1e-6)
+        assert motors.thrust_n[5] == pytest.approx(ratio ** 2 * f_h, rel=1e-6)
+        assert ratio == pytest.approx(0.5, abs=0.01)
+    assert motors.thrust_n[5] > level * f_h
+    fly(plant, pwm, 20 * t_half, effectiveness=eff)
+    assert plant.motors().thrust_n[5] == pytest.approx(level * f_h, abs=0.01 * f_h)
+
+
+def test_stuck_motor_holds(x8: VehicleParams) -> None:
     plant, pwm = hover_plant(x8)
     stuck = [False] * 8
     stuck[0] = True

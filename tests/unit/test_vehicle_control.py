@@ -241,15 +241,18 @@ def test_x8_holds_hover_with_top_motor_6_failed(x8: VehicleParams) -> None:
     flight.effectiveness[5] = 0.0                            # motor 6: rear-left top
     trace = flight.run(8.0)
     t, error = trace[:, 0], distance_from(trace, HOME)
-    # Measured: 0.73 m at worst (0.56 m horizontal, 0.46 m of height lost while the dead motor
-    # pins the mixer's top), thrust boost engaged by the thrust-loss check 1.24 s after the
-    # failure, 0.12 m from 6 s after it, 3 cm at the end.
-    assert error.max() < 0.8
-    assert error[t > 7.0].max() < 0.15
-    assert error[-1] < 0.05
-    assert flight.boost_at is not None and flight.boost_at < 2.5
+    # Measured, with the failed rotor coasting down (sitl/physics/plant.py: a quarter of its
+    # thrust after ≈ 0.55 s): 0.49 m at worst, 0.17 m from 6 s after the failure, 5 cm at the
+    # end, 3.8° of tilt. The thrust fades instead of stepping, so the mixer is never pinned at
+    # full throttle and the thrust-loss check does not engage the boost (with the former
+    # instantaneous loss: 0.73 m, boost 1.24 s after the failure, 6.9°); the mixer still
+    # names motor 6 as the one it cannot balance.
+    assert error.max() < 0.6
+    assert error[t > 7.0].max() < 0.2
+    assert error[-1] < 0.06
+    assert flight.boost_at is None
     assert not flight.mixer.thrust_balanced and flight.mixer.lost_motor == 5
-    assert np.degrees(np.abs(trace[:, 7:9])).max() < 8.0     # measured 6.9° of tilt
+    assert np.degrees(np.abs(trace[:, 7:9])).max() < 5.0
 
 
 # --------------------------------------------------------------------------------------------

@@ -136,17 +136,22 @@ def test_dropout_removes_only_the_window() -> None:
     assert any(t >= 2.0 for t in gps1) and any(t < 1.0 for t in gps1)
 
 
-def test_motor_failure_drops_its_esc_current_in_about_a_second() -> None:
+def test_motor_failure_drops_its_esc_current_and_rpm_in_about_a_second() -> None:
+    """The reported current falls through the ESC's filter (τ = 0.3 s) while the rotor coasts
+    down (plant: half speed, a quarter of the thrust, after ≈ 0.55 s)."""
     v = load_named_vehicle("modulo_x8")
     world = make_world(v, faults=[Fault("motor6", "fail", start=1.0)], wind=None)
     _, samples = run(world, 3.0)
-    esc6 = [(s.t, s.current_a) for s in samples if type(s).__name__ == "EscSample" and s.instance == 5]
-    before = np.mean([c for t, c in esc6 if t < 1.0])
-    below = [t for t, c in esc6 if t > 1.0 and c < 0.05 * before]
-    assert below, "current never fell below 5 % of its pre-failure value"
-    assert 0.6 <= below[0] - 1.0 <= 1.5
+    esc6 = [s for s in samples if type(s).__name__ == "EscSample" and s.instance == 5]
+    for field, fraction in (("current_a", 0.3), ("rpm", 0.5)):
+        before = np.mean([getattr(s, field) for s in esc6 if s.t < 1.0])
+        below = [s.t for s in esc6 if s.t > 1.0 and getattr(s, field) < fraction * before]
+        assert below and 0.3 <= below[0] - 1.0 <= 0.8, field
+    current = [s.current_a for s in esc6 if s.t > 2.0]
+    assert max(current) < 0.5  # A: noise (0.1 A) about 0 a second after the failure
     truth = world.motors()
-    assert truth.thrust_n[5] == 0.0 and truth.effectiveness[5] == 0.0
+    assert truth.effectiveness[5] == 0.0
+    assert 0.0 < truth.thrust_n[5] < 0.05 * truth.healthy_thrust_n[5]
 
 
 def test_lidar_reads_height_over_cos_tilt_in_flight() -> None:
