@@ -205,7 +205,8 @@ def _reproduce_one(what: str, out: Path, args: argparse.Namespace,
         return []
     from sitl.reproduce_ftc import reproduce_ftc
 
-    reproduce_ftc(out, trials=args.trials, seed=args.seed, progress=progress)
+    reproduce_ftc(out, trials=args.trials, seed=args.seed, progress=progress,
+                  beyond=args.beyond)
     return []
 
 
@@ -409,6 +410,9 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.add_argument("--seed", type=int, default=1, help="world seed (default 1)")
     reproduce.add_argument("--trials", type=int, default=10,
                            help="ftc: seeded trials per strategy (default 10, as the thesis)")
+    reproduce.add_argument("--beyond", action="store_true",
+                           help="ftc: also partial, simultaneous, bottom-motor, windy and "
+                                "infeasible failures (beyond the thesis)")
     reproduce.add_argument("--sweep", action="store_true",
                            help="wind: also the wind sweep 0-8 m/s (beyond the thesis; long)")
     reproduce.set_defaults(handler=_reproduce)
