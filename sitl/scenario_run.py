@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +25,7 @@ from companion.app.core import Companion, CoreConfig, Phase
 from companion.app.live import streams_for
 from companion.app.run_dir import RunDirectory
 from companion.app.scenario import Scenario
-from companion.app.session import FlightSession
+from companion.app.session import FlightSession, RunResult
 from companion.link import ArduPilotLink
 from companion.model.frames import euler_from_quat
 from companion.model.params import load_named_vehicle
@@ -37,17 +37,6 @@ from sitl.world import World
 
 TAKEOFF_TIMEOUT_S = 60.0       # waiting, arming and climbing must finish within this
 LAND_TIMEOUT_S = 30.0          # after the mission, the vehicle must be down within this
-
-
-@dataclass
-class RunResult:
-    summary: dict
-    checks: list[dict]
-    run_dir: Path
-
-    @property
-    def passed(self) -> bool:
-        return all(c["passed"] for c in self.checks)
 
 
 def run_scenario(scenario: Scenario, out_dir: str | Path, seed: int | None = None, *,

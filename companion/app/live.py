@@ -15,14 +15,13 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
 from companion.app.attitude_pilot import AttitudePilot
 from companion.app.core import Companion, CoreConfig, Phase
 from companion.app.run_dir import RunDirectory
 from companion.app.scenario import Scenario
-from companion.app.session import FlightSession
+from companion.app.session import FlightSession, RunResult
 from companion.faults.sim_params import VehicleFaultInjector, check_supported
 from companion.link import ArduPilotLink, signing_timestamp
 from companion.model.params import load_named_vehicle
@@ -38,23 +37,12 @@ def streams_for(n_motors: int) -> dict[str, float]:
     return {k: v for k, v in STREAMS.items() if n_motors > 4 or not k.endswith("5_TO_8")}
 
 
-@dataclass
-class LiveResult:
-    summary: dict
-    checks: list[dict]
-    run_dir: Path
-
-    @property
-    def passed(self) -> bool:
-        return all(c["passed"] for c in self.checks)
-
-
 def run_live(url: str, scenario: Scenario, out_dir: str | Path, *,
              signing_key: bytes | None = None, allow_vehicle_faults: bool = False,
              core_config: CoreConfig = CoreConfig(), max_duration_s: float = 600.0,
              clock: Callable[[], float] = time.monotonic,
              sleep: Callable[[float], None] = time.sleep, period_s: float = 0.0025,
-             status: Callable[[str], None] | None = None) -> LiveResult:
+             status: Callable[[str], None] | None = None) -> RunResult:
     """Fly ``scenario`` over ``url`` (module docstring); ``signing_key``: sign from the start
     (the autopilot already has the key). Raises FaultError before connecting when a vehicle
     fault has no SIM_* parameter, PermissionError when vehicle faults are not allowed."""
@@ -121,4 +109,4 @@ def run_live(url: str, scenario: Scenario, out_dir: str | Path, *,
         finally:
             run.close()
             link.close()
-    return LiveResult(summary, checks, Path(out_dir))
+    return RunResult(summary, checks, Path(out_dir))

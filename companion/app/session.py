@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -25,6 +27,19 @@ from companion.link import ArduPilotLink
 
 #: truth(reference) → (true NED position, extra time-series columns), or None
 Truth = Callable[[Reference | None], tuple[np.ndarray, Mapping[str, Any]]]
+
+
+@dataclass
+class RunResult:
+    """A finished run: its summary.json, the scenario's checks, its directory."""
+
+    summary: dict
+    checks: list[dict]
+    run_dir: Path
+
+    @property
+    def passed(self) -> bool:
+        return all(c["passed"] for c in self.checks)
 
 
 class FlightSession:
