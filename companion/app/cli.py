@@ -229,7 +229,9 @@ def _reproduce(args: argparse.Namespace) -> int:
             failed += _reproduce_one(what, out, args, progress)
             bar.update(task, description=f"reproduce {what}: done ({count} runs)", total=1,
                        completed=1)
-            print(f"ftc reproduce {what}: wrote {out / 'tables.md'}")
+            from companion.app.report import write_tables_report
+
+            print(f"ftc reproduce {what}: wrote {write_tables_report(out)}")
     if failed:
         print(f"ftc reproduce: checks failed: {', '.join(failed)}")
     return EXIT_CHECKS_FAILED if failed else EXIT_OK

@@ -1,6 +1,7 @@
 """``ftc report RUN_DIR``: the plots and ``report.md`` of a run directory, from its files alone.
 
-This module owns :func:`write_report`: from ``summary.json`` and ``timeseries.csv`` (any run:
+This module owns :func:`write_report` (and :func:`write_tables_report` for the output of
+``ftc reproduce``): from ``summary.json`` and ``timeseries.csv`` (any run:
 lockstep, live or the demo) it (re)draws the perception figures of :mod:`companion.app.plots`,
 the trajectory against its reference and, when the controller had one, the wind observer's
 estimate against the simulator's force, and writes ``report.md``: the metrics, the scenario's
@@ -23,6 +24,19 @@ def _fault_windows(summary: dict, series: dict) -> list[tuple[float, float]]:
         return []
     end = float(np.nanmax(series["t"])) if len(series.get("t", ())) else start
     return [(start, end)]
+
+
+def write_tables_report(out_dir: str | Path) -> Path:
+    """``report.md`` of an ``ftc reproduce`` output: its ``tables.md`` (ours beside the
+    thesis) followed by every PNG figure under ``out_dir``, by folder."""
+    out_dir = Path(out_dir)
+    lines = [(out_dir / "tables.md").read_text().rstrip(), "", "## Figures", ""]
+    for figure in sorted(out_dir.rglob("*.png")):
+        relative = figure.relative_to(out_dir)
+        lines.append(f"![{relative.with_suffix('')}]({relative.as_posix()})")
+    report = out_dir / "report.md"
+    report.write_text("\n".join(lines) + "\n")
+    return report
 
 
 def write_report(run_dir: str | Path) -> Path:

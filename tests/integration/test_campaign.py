@@ -23,7 +23,7 @@ from sitl.variation import VariationRanges, apply_variation, draw_variations
 
 SCENARIO = "perception_lidar_offset"
 DURATION_S = 20.0          # the lidar fault starts at 17.8 s ± 1 s of jitter
-RUNS = 4
+RUNS = 8                   # the issue: a campaign of 8 runs on 2 workers and on Dask
 #: the metrics a run's seed fixes (the CPU time per step is measured on the wall clock)
 DETERMINISTIC = ("detection_latency_s", "identification_latency_s", "false_alarms",
                  "voter_error_rms_m", "voter_error_max_m", "rms_m", "max_m", "control_rms_m")

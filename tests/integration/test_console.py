@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import json
 import socket
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -250,3 +252,32 @@ def test_the_command_input_listens_on_loopback_only(address, tmp_path, capsys) -
     error = capsys.readouterr().err
     assert address in error and "tcp:127.0.0.1:" in error
     assert not (tmp_path / "run").exists()                 # refused before connecting
+
+
+def test_ftc_console_scripted_on_stdin_against_ftc_sitl(tmp_path) -> None:
+    """The operator's commands from a pipe (a script), as a test harness would drive them: the
+    injection and its clearing show in the autopilot's own PARAM_VALUE telemetry."""
+    sim = SimVehicle(World(VEHICLE, SENSORS, seed=3))
+    server = SitlServer(sim, Endpoint.parse("tcp:127.0.0.1:0", ("tcp",)), [], 1.0)
+    script = "wait 6\ninject lidar1 offset -0.5\nwait 1\nclear all\nwait 1\nquit\n"
+    with server:
+        host, sitl_port = server.address
+        sitl = threading.Thread(target=server.run, args=(60.0,), daemon=True)
+        sitl.start()
+        try:
+            done = subprocess.run(
+                [sys.executable, "-m", "companion.app.cli", "console", "--connect",
+                 f"tcp:{host}:{sitl_port}", "--out", str(tmp_path / "run"),
+                 "--history", str(tmp_path / "history")],
+                input=script.encode(), capture_output=True, timeout=60)
+        finally:
+            server.stop()
+            sitl.join(5.0)
+    assert done.returncode == 0, done.stderr.decode()[-2000:]
+    log = mavutil.mavlink_connection(str(tmp_path / "run" / "flight.tlog"))
+    echoes = []
+    while (msg := log.recv_match(type="PARAM_VALUE")) is not None:
+        if msg.param_id == "SIM_FTC_RF1_OFS":
+            echoes.append(msg.param_value)
+    assert echoes == [-0.5, 0.0]
+    assert sim.params.get("SIM_FTC_RF1_OFS") == 0.0

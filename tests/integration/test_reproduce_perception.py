@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import sitl.reproduce_perception as reproduce
+from companion.app.report import write_tables_report
 
 
 def test_tables_have_the_contract_shape_and_our_measurements(tmp_path, monkeypatch) -> None:
@@ -26,3 +27,6 @@ def test_tables_have_the_contract_shape_and_our_measurements(tmp_path, monkeypat
     assert "thesis (reported)" in markdown and "1.70" in markdown
     for plot in ("path.png", "agreement.png", "residuals.png", "position.png"):
         assert (tmp_path / "perception_lidar_offset" / "default" / plot).is_file()
+    report = write_tables_report(tmp_path).read_text()
+    assert markdown.strip() in report
+    assert "(perception_lidar_offset/default/agreement.png)" in report

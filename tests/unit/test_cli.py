@@ -25,3 +25,22 @@ def test_unknown_subcommand_and_bad_option_exit_2(capsys) -> None:
     assert main(["fly-to-the-moon"]) == EXIT_USAGE
     assert main(["bench", "plant", "--vehicle", "hexacopter"]) == EXIT_USAGE
     assert "invalid choice" in capsys.readouterr().err
+
+
+def test_bad_url_missing_scenario_and_malformed_toml_exit_2_naming_them(tmp_path, capsys) -> None:
+    out = str(tmp_path / "run")
+    assert main(["run", "--connect", "carrier-pigeon:1", "--scenario", "perception_lidar_offset",
+                 "--out", out]) == EXIT_USAGE
+    assert "carrier-pigeon:1" in capsys.readouterr().err
+    assert main(["scenario", str(tmp_path / "nowhere.toml"), "--out", out]) == EXIT_USAGE
+    assert "nowhere.toml" in capsys.readouterr().err
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "bad"\nvehicle = "tarot650"\nduration_s = 10\n'
+                   '[takeoff]\naltitude_m = 500.0\n[trajectory]\nkind = "hold"\n')
+    assert main(["scenario", str(bad), "--out", out]) == EXIT_USAGE
+    err = capsys.readouterr().err
+    assert "bad.toml" in err and "takeoff.altitude_m" in err and "[0.5, 100]" in err
+    broken = tmp_path / "broken.toml"
+    broken.write_text("name = \n")
+    assert main(["scenario", str(broken), "--out", out]) == EXIT_USAGE
+    assert "broken.toml" in capsys.readouterr().err
