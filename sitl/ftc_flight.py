@@ -108,9 +108,11 @@ class FtcFlightResult:
     time over the window (s, ``time.process_time``), FDI events and the failure times, the
     response policy's decisions (``responses``: t, action, reason, thrust margin, at each
     change of action), the landing, if one was decided (its touchdown stays None if the
-    vehicle was already on the ground), and the first ground contact (t s, downward speed m/s
-    just before; None if it never touched). Errors are against the reference flown (the
-    descent's after a landing decision)."""
+    vehicle was already on the ground), the first ground contact (t s, downward speed m/s
+    just before; None if it never touched), and ``update_us``: the CPU time (µs, this thread's,
+    ``time.thread_time_ns``: other processes' load does not inflate it) of each step's
+    strategy update, step k issued at t = k·dt (once landed no update runs). Errors are against the reference flown (the descent's after a
+    landing decision)."""
 
     strategy: str
     seed: int
@@ -127,6 +129,7 @@ class FtcFlightResult:
     responses: list[dict] = field(default_factory=list)
     landing: LandingRecord | None = None
     ground_contact: tuple[float, float] | None = None
+    update_us: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def detection_delays_s(self) -> dict[int, float | None]:
         """Per failed motor (thesis number): first FDI event for it minus the failure time."""
@@ -256,15 +259,18 @@ class _Response:
 
 def fly(vehicle: VehicleParams, sensors: SensorSuiteConfig, spec: FtcFlightSpec,
         config: FtcConfig, fdi_config: MotorFdiConfig, strategy: str | FtcStrategy,
-        seed: int, record_rate_hz: float = 50.0) -> FtcFlightResult:
-    """Fly ``spec`` with ``strategy`` (a name or a built strategy) from seed ``seed``."""
+        seed: int, record_rate_hz: float = 50.0,
+        fdi: MotorFdi | None = None) -> FtcFlightResult:
+    """Fly ``spec`` with ``strategy`` (a name or a built strategy) from seed ``seed``; ``fdi``
+    a fresh motor FDI to use instead of ``MotorFdi(vehicle, fdi_config)`` (e.g. one that
+    records more)."""
     start_ref = spec.trajectory.reference(0.0)
     world = World(vehicle, sensors, wind=spec.wind, faults=spec.faults, seed=seed,
                   position_ned=tuple(start_ref.position_ned), yaw_rad=start_ref.yaw_rad,
                   pwm_us=vehicle.hover_pwm_us())
     ftc = make_strategy(vehicle, config, strategy) if isinstance(strategy, str) else strategy
     ftc.reset()
-    fdi = MotorFdi(vehicle, fdi_config)
+    fdi = MotorFdi(vehicle, fdi_config) if fdi is None else fdi
     response = _Response(vehicle, fdi_config, spec)
     loop = PositionLoop(vehicle, spec.position)
     rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(4)[3])
@@ -278,6 +284,7 @@ def fly(vehicle: VehicleParams, sensors: SensorSuiteConfig, spec: FtcFlightSpec,
     gyro = world.truth().rates_body
     lo, hi = spec.window_s
     cpu = 0.0
+    update_ns = np.zeros(steps)
     landed = False
     errors, times, positions, references, commands = [], [], [], [], []
     inner_ref = None
@@ -289,8 +296,9 @@ def fly(vehicle: VehicleParams, sensors: SensorSuiteConfig, spec: FtcFlightSpec,
         if k % outer_every == 0:
             inner_ref = loop.update(state, ref, dt * outer_every)
         health = fdi.effectiveness if uses_fdi else healthy
-        c0 = time.process_time()
+        c0, w0 = time.process_time(), time.thread_time_ns()
         thrusts = stopped if landed else ftc.update(state, inner_ref, dt, health)
+        update_ns[k] = time.thread_time_ns() - w0
         if lo <= t <= hi:
             cpu += time.process_time() - c0
         pwm = thrust_to_pwm(vehicle.rotor, thrusts)
@@ -323,5 +331,5 @@ def fly(vehicle: VehicleParams, sensors: SensorSuiteConfig, spec: FtcFlightSpec,
                   if f.target.startswith("motor") and f.start < spec.duration_s],
         steps_per_s=steps / wall if wall > 0 else math.inf,
         responses=response.decisions, landing=response.landing,
-        ground_contact=response.contact,
+        ground_contact=response.contact, update_us=update_ns / 1e3,
     )

@@ -18,8 +18,8 @@ that motor). The thesis prints eq 3.80 as ``W·Bᵀ(B·W·Bᵀ)⁻¹``, which so
 W is read as the inverse of the penalty; we follow eq 3.79, the reading under which the
 thesis's two rules do what it says: the STSMC's ``w_i = 1/l_i`` (§5.1.1) gives a failed motor
 (``l_i = 0``) an infinite penalty, hence no command, and eq 5.28's factors ξ_i > 1 near
-saturation raise the penalty of a motor about to saturate. A motor with ``l_i = 0`` is always
-commanded 0, whatever its weight.
+saturation raise the penalty of a motor about to saturate. A motor with ``l_i ≤``
+:data:`MIN_EFFECTIVENESS` is treated as failed: always commanded 0, whatever its weight.
 
 Cost. The closed form's factorisation (the weighted pseudo-inverse of B·L, one SVD) depends
 only on the effectiveness and the weights, which change when the FDI reports, not every step:
@@ -49,6 +49,9 @@ from companion.model.params import VehicleParams
 
 #: Virtual inputs are [T, τx, τy, τz].
 N_VIRTUAL = 4
+#: Effectiveness at or below this is a failed motor: it could add at most 1e-6·f_max, and its
+#: column would make B·L ill-conditioned (scipy's bounded solver returns NaN for l = 1e-308).
+MIN_EFFECTIVENESS = 1e-6
 
 
 @dataclass(frozen=True)
@@ -97,7 +100,7 @@ class Allocation:
 def effectiveness_weights(effectiveness: Sequence[float]) -> np.ndarray:
     """STSMC weights ``w_i = 1/l_i`` (§5.1.1), ``inf`` for a failed motor (``l_i = 0``)."""
     l = np.asarray(effectiveness, dtype=float)
-    with np.errstate(divide="ignore"):
+    with np.errstate(divide="ignore", over="ignore"):      # a subnormal l gives inf too
         return np.where(l > 0.0, 1.0 / np.where(l > 0.0, l, 1.0), np.inf)
 
 
@@ -143,6 +146,12 @@ class Allocator:
         ``effectiveness`` is ``l_i`` ∈ [0, 1] (default 1, eq 3.74), folded into B as ``B·L``;
         ``weights`` the penalty ``w_i`` of eq 3.79 (default 1; see
         :func:`effectiveness_weights` for the STSMC's ``1/l_i``).
+
+        Raises ValueError — the only exception it raises — for a wrong shape, a non-finite
+        ``v``, an effectiveness that is not in [0, 1] (NaN included) or a weight that is not
+        > 0 (NaN included). For any other input the commands are finite and within the
+        bounds (property-tested): an inner loop that cannot vouch for its inputs repairs them
+        first (:mod:`companion.control.health`).
         """
         n = self.n_motors
         target = np.asarray(v, dtype=float)
@@ -176,14 +185,15 @@ class Allocator:
                            method="bvls", tol=1e-12).x
         feasible = self._reaches(bl @ start, target)
         goal = target if feasible else bl @ start
-        commands[used] = _active_set(bl, goal, penalty, lo, hi, start, self.tol)
+        # the active set's steps land on the bounds to rounding (±1e-15 seen): clip exactly
+        commands[used] = np.clip(_active_set(bl, goal, penalty, lo, hi, start, self.tol), lo, hi)
         return Allocation(commands, self.b @ (l * commands), saturated=True, feasible=feasible)
 
     def _configuration(self, l: np.ndarray, w: np.ndarray) -> "_Configuration":
         """The usable motors, B·L, penalty and eq 3.80 projection of (l, w), cached."""
         key = l.tobytes() + w.tobytes()
         if self._cached is None or self._cached[0] != key:
-            used = (l > 0.0) & np.isfinite(w)
+            used = (l > MIN_EFFECTIVENESS) & np.isfinite(w)
             bl = self.b[:, used] * l[used]                              # B·L, eq 3.74
             penalty = w[used]
             projection = weighted_pseudo_inverse(bl, 1.0 / penalty)     # eq 3.80, G = W⁻¹
@@ -213,7 +223,10 @@ def _active_set(b: np.ndarray, v: np.ndarray, penalty: np.ndarray, lo: np.ndarra
 
     Primal active-set method (Nocedal & Wright, Algorithm 16.3) from the feasible ``start``.
     Each working-set subproblem — the motors off their bounds, the others fixed at theirs — is
-    the closed form eq 3.80 on the free motors. Exact to rounding after finitely many steps.
+    the closed form eq 3.80 on the free motors. Exact to rounding after finitely many steps;
+    every iterate stays feasible (``b·u = v`` within the bounds), so if rounding makes it cycle
+    (an ill-conditioned ``b``, e.g. an effectiveness of 1e-7) the iterate at the iteration
+    limit is returned: the same wrench, not the minimum penalty. Never raises in flight.
     """
     u = np.clip(start, lo, hi)
     fixed: dict[int, float] = {}                      # working set: motor → bound value
@@ -246,4 +259,4 @@ def _active_set(b: np.ndarray, v: np.ndarray, penalty: np.ndarray, lo: np.ndarra
         if mult[worst] >= -tol * max(1.0, float(np.max(np.abs(grad)))):
             return u
         del fixed[int(idx[worst])]
-    raise RuntimeError("active-set allocation did not converge")
+    return u

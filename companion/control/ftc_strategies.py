@@ -27,15 +27,17 @@ All three share the integral sliding surface and the initial gains (eq 3.72, 5.3
   the Lyapunov function ½s_Δ² + l/(2γ)·ρ̃²), projected onto ``rho_range``, allocated over all
   eight motors as if healthy.
 
-Every strategy rejects a non-finite state, reference or health with a ValueError, never
-returns a NaN command, and reports ``virtual_input`` ([T, τx, τy, τz], N and N·m, FRD) and
-``failed`` (thesis motor numbers it currently treats as failed).
+Every strategy reports ``virtual_input`` ([T, τx, τy, τz], N and N·m, FRD), ``failed``
+(thesis motor numbers it currently treats as failed) and ``beyond_tolerance``. Bad input never
+raises in flight and never gives a NaN command (:meth:`FtcStrategy.update`): it is repaired
+and counted in ``repairs``.
 """
 
 from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,8 +45,10 @@ from pathlib import Path
 import numpy as np
 
 from companion.config import ConfigTable, load_toml
-from companion.control.allocation import Allocator, AntiSaturation, effectiveness_weights
+from companion.control.allocation import (MIN_EFFECTIVENESS, Allocator, AntiSaturation,
+                                          effectiveness_weights)
 from companion.control.ftc_law import FtcLaw, SlidingGains, SubsystemReference, SubsystemState
+from companion.control.health import repair_effectiveness
 from companion.control.mixing import MixingEntry, MixingTable
 from companion.control.state import VehicleState
 from companion.model.params import VehicleParams, config_dir
@@ -118,15 +122,6 @@ def thrust_to_pwm(rotor: RotorMap, thrust_n: Sequence[float]) -> tuple[float, ..
     return tuple(rotor.pwm_for_thrust(float(f)) for f in thrust_n)
 
 
-def _check_health(motor_health: Sequence[float], n: int) -> np.ndarray:
-    health = np.asarray(motor_health, dtype=float)
-    if health.shape != (n,) or not np.all(np.isfinite(health)) or np.any(health < 0.0) \
-            or np.any(health > 1.0):
-        raise ValueError(f"motor health must be {n} effectiveness values in [0, 1], "
-                         f"got {motor_health!r}")
-    return health
-
-
 class FtcStrategy(ABC):
     """One strategy: shared law (eq 3.72) + its own gains, input scaling and allocation."""
 
@@ -136,38 +131,75 @@ class FtcStrategy(ABC):
         self.vehicle = vehicle
         self.config = config
         self.law = FtcLaw(vehicle.mass_kg, vehicle.inertia_kg_m2, vehicle.body.gravity_m_s2)
-        self.virtual_input = np.zeros(4)
-        self.failed: frozenset[int] = frozenset()
+        self.reset()
 
     def reset(self) -> None:
         """A new flight: the law's integral and initial errors, and the strategy's own state."""
         self.law.reset()
         self.virtual_input = np.zeros(4)
-        self.failed = frozenset()
+        self.failed: frozenset[int] = frozenset()
+        self.beyond_tolerance = False
+        self.repairs: Counter[str] = Counter()
+        self.commands = np.asarray(self.vehicle.hover_thrusts_n(), dtype=float)
+        self._health = np.ones(self.vehicle.n_motors)
 
     def update(self, state: VehicleState, reference: SubsystemReference, dt: float,
                motor_health: Sequence[float]) -> np.ndarray:
-        """Per-motor thrust commands (N, thesis numbering) after ``dt`` seconds.
+        """Per-motor thrust commands (N, thesis numbering, finite, within 0 … f_max) after
+        ``dt`` seconds.
 
         ``motor_health`` is the FDI's effectiveness per motor (1 healthy, 0 failed); ASMCA
-        ignores it. Raises ValueError on a non-finite or out-of-range input.
+        ignores it. In flight nothing here raises — the motors must keep being commanded —
+        so bad input is repaired and counted in :attr:`repairs` (by kind):
+
+        * health: :func:`~companion.control.health.repair_effectiveness` (NaN or ±inf → that
+          motor's last valid value, outside [0, 1] → clipped; ``non_finite``,
+          ``out_of_range``); fewer than :data:`MIN_HEALTHY_MOTORS` usable motors sets
+          :attr:`beyond_tolerance` (what each strategy then does: its docstring);
+        * a non-finite state, reference or ``dt``, or ``dt ≤ 0`` (``state``): the previous
+          commands are repeated (the hover thrusts before any), the law is not advanced;
+        * a non-finite virtual input (an absurd but finite state overflowing the law,
+          ``virtual_input``): the previous commands are repeated and the law restarts.
+
+        Only a health vector of the wrong length raises (ValueError: wiring, first step).
         """
-        health = _check_health(motor_health, self.vehicle.n_motors)
+        health, repairs = repair_effectiveness(motor_health, self._health)
+        self._health = health
+        self.repairs.update(repairs)
+        if np.count_nonzero(health > MIN_EFFECTIVENESS) < MIN_HEALTHY_MOTORS:
+            self.beyond_tolerance = True
         sub = SubsystemState.from_ned(float(state.position_ned[2]), float(state.velocity_ned[2]),
                                       tuple(state.euler_rad), tuple(state.rates_body_rad_s))
         values = np.concatenate([sub.position, sub.rate, reference.position, reference.rate,
                                  reference.acceleration])
         if not np.all(np.isfinite(values)) or not (math.isfinite(dt) and dt > 0.0):
-            raise ValueError("FTC strategy: non-finite state, reference or dt")
-        return self._command(sub, reference, dt, health)
+            self.repairs["state"] += 1
+            return self.commands.copy()
+        with np.errstate(over="ignore", invalid="ignore"):
+            u = self._virtual_input(sub, reference, dt, health)
+        if not np.all(np.isfinite(u)):
+            self.repairs["virtual_input"] += 1
+            self.law.reset()
+            return self.commands.copy()
+        self.virtual_input = u
+        self.commands = self._allocate(u, health)
+        return self.commands.copy()
 
     @abstractmethod
-    def _command(self, state: SubsystemState, reference: SubsystemReference, dt: float,
-                 health: np.ndarray) -> np.ndarray: ...
+    def _virtual_input(self, state: SubsystemState, reference: SubsystemReference, dt: float,
+                       health: np.ndarray) -> np.ndarray:
+        """The law's [T, τx, τy, τz] (N, N·m) for this step; advances the law."""
+
+    @abstractmethod
+    def _allocate(self, u: np.ndarray, health: np.ndarray) -> np.ndarray:
+        """Per-motor thrusts (N) for the finite virtual input ``u``."""
 
 
 class Stsmc(FtcStrategy):
-    """Self-tuning sliding-mode control (eq 5.18–5.19, 5.27, 5.28), module docstring."""
+    """Self-tuning sliding-mode control (eq 5.18–5.19, 5.27, 5.28), module docstring.
+
+    With fewer than four usable motors it allocates over those left: the bounded solver's
+    closest attainable wrench (``beyond_tolerance``; the response policy decides to land)."""
 
     name = "stsmc"
 
@@ -177,14 +209,15 @@ class Stsmc(FtcStrategy):
         # Δu_j^max of eq 5.19 per motor j (columns), [N, N·m, N·m, N·m].
         self._fault_bound = np.abs(self.allocator.b) * vehicle.rotor.f_max_n
 
-    def _command(self, state: SubsystemState, reference: SubsystemReference, dt: float,
-                 health: np.ndarray) -> np.ndarray:
+    def _virtual_input(self, state: SubsystemState, reference: SubsystemReference, dt: float,
+                       health: np.ndarray) -> np.ndarray:
         gains = self.config.gains
         terms = self.law.update(state, reference, dt, gains)
         self.failed = frozenset(int(i) + 1 for i in np.flatnonzero(health == 0.0))
         extra = self._fault_bound @ (1.0 - health)                          # Σ_j Δu_j^max, eq 5.27
-        u = (terms.a - gains.K * terms.sat) / terms.g - extra * terms.sat   # eq 5.18
-        self.virtual_input = u
+        return (terms.a - gains.K * terms.sat) / terms.g - extra * terms.sat   # eq 5.18
+
+    def _allocate(self, u: np.ndarray, health: np.ndarray) -> np.ndarray:
         return self.allocator.allocate(u, health, effectiveness_weights(health)).commands
 
 
@@ -200,15 +233,12 @@ class Multiplexing(FtcStrategy):
     name = "multiplexing"
 
     def __init__(self, vehicle: VehicleParams, config: FtcConfig, table: MixingTable) -> None:
-        super().__init__(vehicle, config)
         self.table = table
-        self.beyond_tolerance = False
-        self._entry: MixingEntry = table.nominal
+        super().__init__(vehicle, config)
 
     def reset(self) -> None:
         super().reset()
-        self.beyond_tolerance = False
-        self._entry = self.table.nominal
+        self._entry: MixingEntry = self.table.nominal
 
     def _reconfigure(self, failed: frozenset[int]) -> None:
         try:
@@ -220,15 +250,16 @@ class Multiplexing(FtcStrategy):
             return
         self.failed, self._entry = failed, entry
 
-    def _command(self, state: SubsystemState, reference: SubsystemReference, dt: float,
-                 health: np.ndarray) -> np.ndarray:
+    def _virtual_input(self, state: SubsystemState, reference: SubsystemReference, dt: float,
+                       health: np.ndarray) -> np.ndarray:
         failed = frozenset(int(i) + 1 for i in np.flatnonzero(health == 0.0))
         if failed != self.failed and not (self.beyond_tolerance and failed > self.failed):
             self._reconfigure(failed)
         gains = self.config.multiplexing[len(self.failed)]                  # Table 5.6
         terms = self.law.update(state, reference, dt, gains)
-        u = (terms.a - gains.K * terms.sat) / terms.g                       # eq 5.5
-        self.virtual_input = u
+        return (terms.a - gains.K * terms.sat) / terms.g                    # eq 5.5
+
+    def _allocate(self, u: np.ndarray, health: np.ndarray) -> np.ndarray:
         return self._entry.allocate_within(u, self.vehicle.rotor.f_max_n)
 
 
@@ -240,14 +271,13 @@ class Asmca(FtcStrategy):
     def __init__(self, vehicle: VehicleParams, config: FtcConfig) -> None:
         super().__init__(vehicle, config)
         self.allocator = Allocator.from_vehicle(vehicle)
-        self.rho = np.ones(4)
 
     def reset(self) -> None:
         super().reset()
         self.rho = np.ones(4)
 
-    def _command(self, state: SubsystemState, reference: SubsystemReference, dt: float,
-                 health: np.ndarray) -> np.ndarray:
+    def _virtual_input(self, state: SubsystemState, reference: SubsystemReference, dt: float,
+                       health: np.ndarray) -> np.ndarray:
         gains = self.config.gains
         terms = self.law.update(state, reference, dt, gains)
         v = terms.a - gains.K * terms.sat
@@ -255,7 +285,9 @@ class Asmca(FtcStrategy):
         s_delta = terms.s - gains.eps * terms.sat                           # s_Δ of eq 5.32
         lo, hi = self.config.rho_range
         self.rho = np.clip(self.rho - self.config.adaptation_gain * v * s_delta * dt, lo, hi)
-        self.virtual_input = u
+        return u
+
+    def _allocate(self, u: np.ndarray, health: np.ndarray) -> np.ndarray:
         return self.allocator.allocate(u).commands
 
 

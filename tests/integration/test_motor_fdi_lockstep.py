@@ -25,21 +25,23 @@ SENSORS = load_sensor_config(default_sensor_config_path())
 
 
 class Flight:
-    """Simulated X8 + lockstep link + companion link + motor FDI, hovering at 3 m."""
+    """Simulated X8 + lockstep link + companion link + motor FDI (``fdi``, default a fresh
+    :class:`MotorFdi`), 1 s on the ground, then taking off to 3 m and hovering: ``hover_s`` s
+    from the take-off command."""
 
-    def __init__(self, seed: int) -> None:
+    def __init__(self, seed: int, hover_s: float = 20.0, fdi: MotorFdi | None = None) -> None:
         vehicle = load_named_vehicle("modulo_x8")
         self.vehicle = vehicle
         self.sim = SimVehicle(World(vehicle, SENSORS, seed=seed))
         self.lockstep = LockstepLink(self.sim)
         self.link = ArduPilotLink(self.lockstep, servo_map=vehicle.servo_map)
         self.link.request_streams(STREAMS)
-        self.fdi = MotorFdi(vehicle, load_named_motor_fdi_config())
+        self.fdi = MotorFdi(vehicle, load_named_motor_fdi_config()) if fdi is None else fdi
         self.lowest_m = float("inf")   # lowest altitude (m) since the last reset
         self.run(1.0)
         copter = self.sim.copter
         assert copter.set_mode(MODES["GUIDED"]) and copter.arm() and copter.takeoff(3.0)
-        self.run(20.0)
+        self.run(hover_s)
 
     def run(self, seconds: float) -> None:
         for _ in range(round(seconds / self.sim.world.dt)):

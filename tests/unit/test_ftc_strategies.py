@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
@@ -68,17 +67,6 @@ def test_rolled_right_commands_a_left_roll(x8, name: str) -> None:
     strategy.update(_state(), _ref(), DT, HEALTHY)
     strategy.update(_state(roll=0.1), _ref(), DT, HEALTHY)
     assert strategy.virtual_input[1] < 0.0
-
-
-@pytest.mark.parametrize("name", STRATEGIES)
-def test_bad_input_is_rejected(x8, name: str) -> None:
-    strategy = make_strategy(x8, load_ftc_config(), name)
-    with pytest.raises(ValueError):
-        strategy.update(_state(z=math.nan), _ref(), DT, HEALTHY)
-    with pytest.raises(ValueError):
-        strategy.update(_state(), _ref(), DT, (1.0,) * 7 + (math.nan,))
-    with pytest.raises(ValueError):
-        strategy.update(_state(), _ref(), DT, (1.0,) * 7 + (1.5,))
 
 
 def test_stsmc_gives_detected_failed_motors_no_command_and_raises_its_gain(x8) -> None:

@@ -31,11 +31,10 @@ def hover_pwm(vehicle=X8, scale: float = 1.0) -> tuple[float, ...]:
     return tuple(vehicle.rotor.pwm_for_thrust(f * scale) for f in vehicle.hover_thrusts_n())
 
 
-def esc_flight(effectiveness, duration_s: float = 20.0, pwm=None, seed: int = 0,
-               current=None) -> MotorFdi:
-    """PWM at 25 Hz and ESC telemetry at 10 Hz: each motor draws ``effectiveness(t)[i]·I_exp``
-    through the simulator's first-order current lag, plus 0.1 A noise (or ``current(t)``)."""
-    fdi = MotorFdi(X8, CONFIG)
+def esc_samples(effectiveness, duration_s: float = 20.0, pwm=None, seed: int = 0, current=None):
+    """Per 50 Hz tick, the samples: PWM at 25 Hz and ESC telemetry at 10 Hz, each motor drawing
+    ``effectiveness(t)[i]·I_exp`` through the simulator's first-order current lag, plus 0.1 A
+    noise (or ``current(t)``)."""
     rng = np.random.default_rng(seed)
     pwm = hover_pwm() if pwm is None else pwm
     c = CONFIG.current
@@ -52,6 +51,14 @@ def esc_flight(effectiveness, duration_s: float = 20.0, pwm=None, seed: int = 0,
                        else lagged + rng.normal(0.0, ESC_NOISE_A, X8.n_motors))
             samples += [EscSample(t, i, 5000.0, max(0.0, float(a)), 15.2, 35.0)
                         for i, a in enumerate(reading)]
+        yield samples
+
+
+def esc_flight(effectiveness, duration_s: float = 20.0, pwm=None, seed: int = 0,
+               current=None) -> MotorFdi:
+    """A :class:`MotorFdi` fed :func:`esc_samples`."""
+    fdi = MotorFdi(X8, CONFIG)
+    for samples in esc_samples(effectiveness, duration_s, pwm, seed, current):
         fdi.step(samples)
     return fdi
 

@@ -1,0 +1,71 @@
+"""Motor FDI and its response in the companion's flight core (issue 4, SPEC §6, thesis §5.3.4).
+
+This module owns :class:`MotorGuard`, what :class:`~companion.app.core.Companion` calls each
+step with the link's samples: the motor FDI (:class:`~companion.estimation.motor_fdi.MotorFdi`
+on SERVO_OUTPUT_RAW, RAW_IMU and ESC_TELEMETRY_1_TO_4/5_TO_8, the same code as in the
+simulator loop) and, after each new detection, the response policy
+(:class:`~companion.estimation.motor_response.ResponsePolicy`, ``configs/fdi/motor.toml
+[response]``) on the FDI's effectiveness estimates.
+
+What a step returns:
+
+* the ``summary.json`` events (DESIGN.md "Contracts"): one ``motor_failure`` per detection,
+  stamped with the run time ``t`` (the detector's sample time kept as ``sample_t``), and, when
+  the policy first decides that the vehicle is near its fault-tolerance limit, one
+  ``fallback`` event (fault ``motor``) saying why;
+* the command of that decision — ``SetMode(mode)`` (LAND for ``land``) — once, or None.
+  Re-sending it until the HEARTBEAT shows the mode is the core's job (its FALLBACK phase), as
+  is not commanding anything in monitor mode. The action ``report`` never commands.
+
+The decision is taken once: later detections add events but no second command.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from companion.estimation.motor_fdi import MotorFdi
+from companion.estimation.motor_fdi_config import MotorFdiConfig, load_named_motor_fdi_config
+from companion.estimation.motor_response import Response, ResponsePolicy
+from companion.link.commands import COPTER_MODES, Command, SetMode
+from companion.model.params import VehicleParams
+from companion.samples import Sample
+
+
+class MotorGuard:
+    """Motor FDI + response policy of ``vehicle`` (``config``: default ``configs/fdi/motor.toml``).
+
+    ValueError at construction if the configured response mode is not an ArduCopter mode
+    (better on the ground than when the vehicle is losing motors).
+    """
+
+    def __init__(self, vehicle: VehicleParams, config: MotorFdiConfig | None = None) -> None:
+        config = load_named_motor_fdi_config() if config is None else config
+        mode = config.response.mode
+        if mode is not None and mode not in COPTER_MODES:
+            raise ValueError(f"{config.source}: [response] mode {mode!r} is not one of "
+                             + ", ".join(COPTER_MODES))
+        self.fdi = MotorFdi(vehicle, config)
+        self.policy = ResponsePolicy(vehicle, config.response, config.decision)
+        self.response: Response | None = None     # the latest evaluation, None before any
+        self.decided: Response | None = None      # the one that commanded, once
+
+    def step(self, samples: Sequence[Sample], t: float) -> tuple[list[dict], Command | None]:
+        """Feed ``samples`` (accepted by the link) at run time ``t`` (s); the new events and
+        the response's command, if this step decided it."""
+        detections = self.fdi.step(samples)
+        events = [{**e.to_dict(), "t": round(t, 4), "sample_t": e.t} for e in detections]
+        if not detections or self.decided is not None:
+            return events, None
+        self.response = response = self.policy.evaluate(self.fdi.effectiveness)
+        if response.action == "report":
+            return events, None
+        self.decided = response
+        events.append({"t": round(t, 4), "kind": "fallback", "branch": None, "fault": "motor",
+                       "sensor": None,
+                       "detail": (f"motor response {response.action}: {response.reason} "
+                                  f"(failed motors {list(response.failed_motors)}, thrust "
+                                  f"margin {response.thrust_margin:.2f}); mode "
+                                  f"{response.mode} commanded")})
+        assert response.mode is not None           # land → LAND; mode → the configured one
+        return events, SetMode(response.mode)

@@ -1,0 +1,76 @@
+"""The companion-side motor guard (companion/app/motor_guard.py): FDI events stamped with the
+run time, the response policy's command once near the fault-tolerance limit, none otherwise."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pytest
+
+from companion.app.motor_guard import MotorGuard
+from companion.link.commands import SetMode
+from tests.unit.test_motor_fdi import CONFIG, X8, esc_samples
+
+RUN_OFFSET_S = 100.0        # run time = sample time + this (the clocks differ)
+TOP = (6, 2, 4, 8)          # the thesis's top-motor sequence
+
+
+def losses(failures: dict[int, float]):
+    """Effectiveness over time: motor m (1-based) dead from ``failures[m]`` s."""
+    return lambda t: [0.0 if t >= failures.get(i + 1, float("inf")) else 1.0 for i in range(8)]
+
+
+def guard_flight(guard: MotorGuard, failures: dict[int, float], duration_s: float = 20.0):
+    """(events, [(run time, command)]) of ``guard`` over a synthetic ESC flight."""
+    events, commands = [], []
+    for samples in esc_samples(losses(failures), duration_s):
+        t = (samples[0].t if samples else 0.0) + RUN_OFFSET_S
+        new, command = guard.step(samples, t)
+        events += new
+        if command is not None:
+            commands.append((t, command))
+    return events, commands
+
+
+def test_a_failure_within_tolerance_is_reported_only() -> None:
+    guard = MotorGuard(X8, CONFIG)
+    events, commands = guard_flight(guard, {6: 5.0})
+    assert [(e["kind"], e["sensor"], e["state"]) for e in events] == [
+        ("motor_failure", "motor6", "failed")]
+    assert events[0]["t"] == pytest.approx(events[0]["sample_t"] + RUN_OFFSET_S, abs=0.03)
+    assert commands == [] and guard.response is not None and guard.response.action == "report"
+
+
+def test_the_limit_commands_land_once() -> None:
+    guard = MotorGuard(X8, CONFIG)              # motor.toml: land at 4 failed motors
+    failures = {m: 3.0 + 3.0 * k for k, m in enumerate(TOP)}
+    events, commands = guard_flight(guard, failures | {1: 16.0})   # a fifth one after
+    assert [c for _, c in commands] == [SetMode("LAND")]
+    fallback = [e for e in events if e["kind"] == "fallback"]
+    assert len(fallback) == 1 and fallback[0]["fault"] == "motor"
+    assert "4 motors failed" in fallback[0]["detail"]
+    # decided at the fourth detection, after the fourth failure (12 s)
+    assert fallback[0]["t"] == commands[0][0] > 12.0 + RUN_OFFSET_S
+    assert [e["sensor"] for e in events if e["kind"] == "motor_failure"] == [
+        f"motor{m}" for m in (*TOP, 1)]
+    assert guard.decided is not None and guard.decided.failed_motors == (2, 4, 6, 8)
+
+
+def test_report_only_never_commands() -> None:
+    config = replace(CONFIG, response=replace(CONFIG.response, action="report", mode=None))
+    events, commands = guard_flight(MotorGuard(X8, config),
+                                    {m: 3.0 + 3.0 * k for k, m in enumerate(TOP)})
+    assert commands == [] and len(events) == 4
+
+
+def test_a_mode_change_is_the_configured_mode() -> None:
+    config = replace(CONFIG, response=replace(CONFIG.response, action="mode", mode="RTL",
+                                              max_failed_motors=2))
+    _, commands = guard_flight(MotorGuard(X8, config), {6: 3.0, 2: 6.0})
+    assert [c for _, c in commands] == [SetMode("RTL")]
+
+
+def test_an_unknown_mode_is_refused_on_the_ground() -> None:
+    config = replace(CONFIG, response=replace(CONFIG.response, action="mode", mode="FLIP_OUT"))
+    with pytest.raises(ValueError, match="FLIP_OUT"):
+        MotorGuard(X8, config)
