@@ -363,11 +363,13 @@ def test_same_seed_gives_identical_bytes() -> None:
 def test_sixty_second_lockstep_hover_runs_well_under_ten_seconds() -> None:
     vehicle, client = make()
     takeoff(client, 5.0, 0.0)
-    start = time.perf_counter()
+    # CPU seconds of this process, not wall time: the suite runs on parallel workers, and a
+    # busy machine stretches the wall clock without the simulator being any slower
+    start = time.process_time()
     client.run(60.0)
-    elapsed = time.perf_counter() - start
+    elapsed = time.process_time() - start
     assert altitude(vehicle) == pytest.approx(5.0, abs=0.2)
-    assert elapsed < 10.0, f"60 s of lockstep flight took {elapsed:.1f} s"
+    assert elapsed < 10.0, f"60 s of lockstep flight took {elapsed:.1f} s of CPU"
 
 
 def test_garbage_bytes_are_counted_and_the_vehicle_keeps_answering(sim) -> None:
