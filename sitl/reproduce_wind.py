@@ -14,7 +14,9 @@ beside ours.
 Errors (m, per NED axis, over the mission, τ ∈ [0, duration]): ``mse_*`` is the mean of the
 squared error of the simulator's truth to the reference — the thesis scored its flights against
 ground truth, so this is its measure; ``control_mse_*`` is the same for the voted estimate the
-controller flies on (what it can act on). ``rms_*`` = √mse, ``max_*`` = max |error|.
+controller flies on (what it can act on). ``rms_*`` = √mse, ``max_*`` = max |error|. The
+``mse_*_m`` keys are in m² (DESIGN.md's contract names: the ``_m`` names the length unit, not the
+value's), as ``tables.md``'s column headers say.
 """
 
 from __future__ import annotations
@@ -105,8 +107,8 @@ def _markdown(tables: dict, seed: int) -> str:
              "(what the controller sees: the truth's error adds the GPS error). The thesis's "
              "circles were ideal Matlab simulations and its rectangle an outdoor flight, so "
              "compare ordering and magnitude, not digits.", "",
-             "| scenario | controller | source | mse x | mse y | rms x | rms y | rms z | max x | max y "
-             "| control mse x | control mse y |",
+             "| scenario | controller | source | mse x (m²) | mse y (m²) | rms x (m) | rms y (m) "
+             "| rms z (m) | max x (m) | max y (m) | control mse x (m²) | control mse y (m²) |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, controllers in SCENARIOS.items():
         for controller, thesis in tables["thesis"][name].items():

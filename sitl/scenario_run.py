@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.app.attitude_pilot import AttitudePilot
 from companion.app.core import Companion, CoreConfig, Phase
 from companion.app.live import streams_for
+from companion.app.position_pilot import build_pilot
 from companion.app.run_dir import RunDirectory
 from companion.app.scenario import Scenario
 from companion.app.session import FlightSession, RunResult
@@ -46,9 +46,10 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, seed: int | None = Non
                  observer: Callable[[FlightSession, World], None] | None = None) -> RunResult:
     """Fly ``scenario`` in lockstep with ``seed`` (default: the scenario's); write ``out_dir``.
 
-    Controllers other than ``ardupilot`` fly through :class:`~companion.app.attitude_pilot.AttitudePilot`
-    (SET_ATTITUDE_TARGET), built by ``controller_factory(vehicle, scenario)`` (default: the
-    scenario's controller with ``configs/control/default.toml``). ``signing_key``: the companion
+    Controllers other than ``ardupilot`` fly through a pilot built by
+    ``controller_factory(vehicle, scenario)`` (default:
+    :func:`~companion.app.position_pilot.build_pilot` of the scenario's controller, gains from
+    ``configs/control/default.toml``). ``signing_key``: the companion
     gives it to the vehicle with SETUP_SIGNING and signs everything; the vehicle then refuses
     unsigned commands. ``observer(session, world)`` is called after every step (the demo's
     dashboard and real-time pacing).
@@ -65,7 +66,7 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, seed: int | None = Non
     if signing_key is not None:
         link.setup_signing(signing_key)      # SETUP_SIGNING; from then on both sides sign
     link.request_streams(streams_for(vehicle.n_motors))
-    factory = controller_factory or (lambda v, s: AttitudePilot(v, s.controller))
+    factory = controller_factory or (lambda v, s: build_pilot(v, s.controller))
     controller = None if scenario.controller == "ardupilot" else factory(vehicle, scenario)
     core = Companion(vehicle, scenario, config=core_config, controller=controller,
                      declination_rad=math.radians(sensors.origin.declination_deg))

@@ -10,9 +10,12 @@ This module owns the flight sequence and what happens each step, on the caller's
    HEARTBEAT shows them, as a GCS does); climb to the scenario's altitude and settle;
 3. **mission**: scenario time τ = t − t0 starts; the trajectory gives the reference; the
    scenario's controller flies it — ``ardupilot``: position targets for ArduCopter's own
-   position controller; ``obs_sta``, ``sta``, ``adaptive_sta``, ``pid``: our laws on the voted
-   state, their output shaped by :class:`~companion.control.limits.SetpointLimits` and sent as
-   attitude + normalised thrust; setpoints go out at ``setpoint_hz``;
+   position controller; ``ardupilot_ff``: the same with the wind observer's acceleration
+   feed-forward (:class:`~companion.app.position_pilot.PositionPilot`); ``obs_sta``, ``sta``,
+   ``adaptive_sta``, ``pid``: our laws on the voted state, their output shaped by
+   :class:`~companion.control.limits.SetpointLimits` and sent as attitude + normalised thrust
+   (the pilot's ``attitude_setpoints``: only then is GUID_OPTIONS bit 3 set); setpoints go out
+   at ``setpoint_hz``;
 4. **land** (mode LAND) when τ reaches the scenario's duration.
 
 Fault detection runs from the end of the climb (SETTLE) on: on the ground the rangefinders are
@@ -27,7 +30,9 @@ core records ``link_lost``, sends the ``fallback_mode`` once (the uplink may sti
 nothing after it (the vehicle's own failsafe takes over); if
 perception loses every trusted Kalman branch or its vote stays in alarm for
 ``unusable_after_s``, it stops sending setpoints, commands the ``fallback_mode`` and records
-``fallback``. Every event is a ``summary.json`` event (DESIGN.md "Contracts"), stamped with
+``fallback``. The motor FDI runs on every step (:class:`~companion.app.motor_guard.MotorGuard`):
+its ``motor_failure`` events, and near the vehicle's fault-tolerance limit the response policy's
+mode (``configs/fdi/motor.toml``), entered like a perception fallback. Every event is a ``summary.json`` event (DESIGN.md "Contracts"), stamped with
 the run time ``t`` (the scenario's τ = 0 is :attr:`Companion.t0`).
 
 **Monitor mode** (``monitor=True``, for ``ftc console``): after WAIT the core enters MONITOR
@@ -46,6 +51,7 @@ from enum import Enum
 
 import numpy as np
 
+from companion.app.motor_guard import MotorGuard
 from companion.app.scenario import Scenario
 from companion.control.reference import Reference
 from companion.estimation.branch_filter import GeoOrigin
@@ -123,10 +129,12 @@ class Companion:
                  controller=None, monitor: bool = False) -> None:
         self.vehicle = vehicle
         self.monitor = monitor
+        self.motor_guard = MotorGuard(vehicle)
         self.scenario = scenario
         self.config = config
         self.declination_rad = declination_rad
         self.controller = controller          # None: ArduPilot flies our position targets
+        # (else a pilot: command(perception, reference, t) → a setpoint; attitude_setpoints)
         self.phase = Phase.WAIT
         self.perception: Perception | None = None
         self.reception: ReceptionFaults | None = None
@@ -175,6 +183,7 @@ class Companion:
         for output in result.outputs:
             for event in output.events:
                 self._record(result, event.to_dict())
+        self._guard_motors(samples, t, result)
         self._sequence(t, autopilot, result)
         return result
 
@@ -202,6 +211,17 @@ class Companion:
         schedule.remove(fault)
 
     # --- inputs -------------------------------------------------------------------------------
+    def _guard_motors(self, samples: Sequence[Sample], t: float, result: StepResult) -> None:
+        """Motor FDI and its response (:class:`~companion.app.motor_guard.MotorGuard`): events;
+        near the fault-tolerance limit, the policy's mode through the FALLBACK phase."""
+        events, command = self.motor_guard.step(samples, t)
+        for event in events:
+            self._record(result, event)
+        if isinstance(command, SetMode) and not self.monitor and self.phase not in (
+                Phase.FALLBACK, Phase.LINK_LOST):
+            self.config = replace(self.config, fallback_mode=command.mode)
+            self._enter(Phase.FALLBACK, t)
+
     def _received(self, samples: Sequence[Sample]) -> list[Sample]:
         if self.reception is None:
             return list(samples)
@@ -259,7 +279,8 @@ class Companion:
             if t - self._phase_since >= cfg.perception_settle_s and self.monitor:
                 self._start_mission(t, Phase.MONITOR)
             elif t - self._phase_since >= cfg.perception_settle_s:
-                self._enter(Phase.GUIDED if self.controller is None else Phase.PARAMS, t)
+                attitude = self.controller is not None and self.controller.attitude_setpoints
+                self._enter(Phase.PARAMS if attitude else Phase.GUIDED, t)
         elif phase is Phase.MONITOR:
             self.perception.monitoring = (autopilot.armed
                                           and -pose[2] >= cfg.monitor_altitude_m)

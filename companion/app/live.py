@@ -17,8 +17,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from companion.app.attitude_pilot import AttitudePilot
 from companion.app.core import Companion, CoreConfig, Phase
+from companion.app.position_pilot import build_pilot
 from companion.app.run_dir import RunDirectory
 from companion.app.scenario import Scenario
 from companion.app.session import FlightSession, RunResult
@@ -58,8 +58,7 @@ def run_live(url: str, scenario: Scenario, out_dir: str | Path, *,
                          signing_key=signing_key,
                          signing_time=signing_timestamp(time.time()) if signing_key else 0)
     link.request_streams(streams_for(vehicle.n_motors))
-    controller = None if scenario.controller == "ardupilot" else AttitudePilot(
-        vehicle, scenario.controller)
+    controller = build_pilot(vehicle, scenario.controller)
     core = Companion(vehicle, scenario, config=core_config, controller=controller)
     session = FlightSession(link, core, run)
     injector: VehicleFaultInjector | None = None

@@ -22,9 +22,10 @@ from companion.faults.vocabulary import MOTOR_KINDS, SOFTWARE_KINDS, faults_from
 from companion.model.params import config_dir
 
 VEHICLES = ("tarot650", "dji_s500", "modulo_x8")
-#: who flies the trajectory: ArduPilot's own position controller fed position targets, or one
-#: of our position controllers through SET_ATTITUDE_TARGET (companion/control)
-CONTROLLERS = ("ardupilot", "obs_sta", "sta", "adaptive_sta", "pid")
+#: who flies the trajectory: ArduPilot's own position controller fed position targets (plain,
+#: or with the wind observer's acceleration feed-forward), or one of our position controllers
+#: through SET_ATTITUDE_TARGET (companion/control)
+CONTROLLERS = ("ardupilot", "ardupilot_ff", "obs_sta", "sta", "adaptive_sta", "pid")
 TRAJECTORIES = ("hold", "waypoints", "setpoints", "circle")
 EVENT_KINDS = ("detected", "isolated", "identified", "recovered")
 

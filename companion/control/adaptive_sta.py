@@ -101,8 +101,9 @@ class AdaptiveSuperTwisting:
     def beta(self) -> float:
         return self._sta.k2
 
-    def reset(self) -> None:
-        self._sta.reset()
+    def reset(self, v: float = 0.0) -> None:
+        """Initial gains again, the integral state ``v`` at the given value (default 0)."""
+        self._sta.reset(v)
         self.saturated_steps = 0
         self._sta.k1 = self.gains.alpha_initial
         self._sta.k2 = self._beta(self.gains.alpha_initial)

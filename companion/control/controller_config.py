@@ -22,6 +22,7 @@ from companion.control.smooth_position import ObserverStaController, SmoothAxis
 from companion.control.sta import AttitudeSta, SlidingAxis, StaPositionController
 from companion.control.state import AttitudeThrust, VehicleState
 from companion.control.super_twisting import SuperTwisting
+from companion.control.wind_feedforward import WindFeedForward
 from companion.control.wind_observer import ObserverGains, WindObserver
 from companion.model.params import GRAVITY_M_S2, VehicleParams, config_dir
 
@@ -32,11 +33,17 @@ CONTROLLERS = ("obs_sta", "sta", "adaptive_sta", "pid")
 class PositionController(Protocol):
     """Position → attitude/thrust set-point. ``update`` takes the state and reference in NED
     (SI) and the control period ``dt`` (s); non-finite input gives a NaN command (see
-    :func:`~companion.control.state.finite_inputs`) that :class:`SetpointLimits` rejects."""
+    :func:`~companion.control.state.finite_inputs`) that :class:`SetpointLimits` rejects.
+    ``reset`` starts from rest (integrators and estimates 0); ``prime`` starts a law taking
+    over in flight, its integral terms (or wind estimate) at the trim the current lean holds
+    (:func:`~companion.control.sta.hold_acceleration`: bumpless hand-over); it needs a finite
+    state and reference (the caller checks, :func:`~companion.control.state.finite_inputs`)."""
 
     name: str
 
     def reset(self) -> None: ...
+
+    def prime(self, state: VehicleState, reference: Reference) -> None: ...
 
     def update(self, state: VehicleState, reference: Reference, dt: float) -> AttitudeThrust: ...
 
@@ -93,6 +100,11 @@ class PidConfig:
 
 
 @dataclass(frozen=True)
+class FeedForwardConfig:
+    tau_s: float               # the lag modelling ArduCopter's velocity integrator (s)
+
+
+@dataclass(frozen=True)
 class LimitsConfig:
     max_tilt_rad: float
     max_tilt_rate_rad_s: float
@@ -108,6 +120,7 @@ class ControlConfig:
     observer: ObserverConfig
     adaptive_sta: AdaptiveStaConfig
     pid: PidConfig
+    ardupilot_ff: FeedForwardConfig
     limits: LimitsConfig
     source: str
 
@@ -196,6 +209,12 @@ def _read_pid(t: ConfigTable) -> PidConfig:
     return config
 
 
+def _read_feedforward(t: ConfigTable) -> FeedForwardConfig:
+    config = FeedForwardConfig(_positive(t, "tau_s", 100.0))
+    t.finish()
+    return config
+
+
 def _read_limits(t: ConfigTable) -> LimitsConfig:
     config = LimitsConfig(
         max_tilt_rad=math.radians(t.number("max_tilt_deg", 0.0, 80.0, lo_open=True)),
@@ -218,6 +237,7 @@ def load_control_config(path: str | Path) -> ControlConfig:
         observer=_read_observer(root.section("observer")),
         adaptive_sta=_read_adaptive(root.section("adaptive_sta")),
         pid=_read_pid(root.section("pid")),
+        ardupilot_ff=_read_feedforward(root.section("ardupilot_ff")),
         limits=_read_limits(root.section("limits")),
         source=str(path),
     )
@@ -237,6 +257,13 @@ def _sta_axis(gains: StaGains, boundary_layer: float) -> SlidingAxis:
 def build_wind_observer(vehicle: VehicleParams, config: ControlConfig) -> WindObserver:
     o = config.observer
     return WindObserver(vehicle.mass_kg, o.x, o.y, o.boundary_layer, o.deadband_n)
+
+
+def build_wind_feedforward(vehicle: VehicleParams, config: ControlConfig) -> WindFeedForward:
+    """The ``ardupilot_ff`` position-target law, its feed-forward bounded by the tilt limit."""
+    return WindFeedForward(vehicle.mass_kg, build_wind_observer(vehicle, config),
+                           config.ardupilot_ff.tau_s,
+                           GRAVITY_M_S2 * math.tan(config.limits.max_tilt_rad))
 
 
 def build_attitude_sta(vehicle: VehicleParams, config: ControlConfig) -> AttitudeSta:

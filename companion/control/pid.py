@@ -26,7 +26,7 @@ import math
 from dataclasses import dataclass
 
 from companion.control.reference import Reference
-from companion.control.sta import collective_thrust
+from companion.control.sta import collective_thrust, hold_acceleration
 from companion.control.state import NAN_COMMAND, AttitudeThrust, VehicleState, finite_inputs
 from companion.model.params import GRAVITY_M_S2
 
@@ -60,8 +60,11 @@ class Pid:
         self.gains = gains
         self.reset()
 
-    def reset(self) -> None:
-        self.integrator = 0.0
+    def reset(self, integrator: float = 0.0) -> None:
+        """Forget the filters; the integrator starts at ``integrator`` (clamped to ±IMAX), as
+        ArduPilot's ``AC_PID::set_integrator`` when a controller is initialised in flight."""
+        imax = self.gains.imax
+        self.integrator = min(imax, max(-imax, integrator))
         self._error = 0.0
         self._derivative = 0.0
         self._fresh = True
@@ -100,6 +103,17 @@ class PidPositionController:
     def reset(self) -> None:
         for pid in (self.vel_x, self.vel_y, self.vel_z):
             pid.reset()
+
+    def prime(self, state: VehicleState, reference: Reference) -> None:
+        """Reset, with the horizontal velocity integrators at
+        :func:`~companion.control.sta.hold_acceleration` (the vertical one stays 0: the thrust
+        already carries m·g). ArduPilot's ``AC_PosControl::init_xy_controller`` does the same
+        when a mode takes over in flight: the current lean angles, through
+        ``lean_angles_to_accel``, become the velocity PID's integrator."""
+        a_x, a_y = hold_acceleration(state)
+        self.vel_x.reset(a_x)
+        self.vel_y.reset(a_y)
+        self.vel_z.reset()
 
     def update(self, state: VehicleState, reference: Reference, dt: float) -> AttitudeThrust:
         inputs = finite_inputs(state, reference, dt)

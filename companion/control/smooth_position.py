@@ -37,7 +37,8 @@ from __future__ import annotations
 
 from companion.control.reference import Reference
 from companion.control.sta import (
-    SlidingAxis, acceleration_for_tilt, collective_thrust, tilt_for_acceleration,
+    SlidingAxis, acceleration_for_tilt, collective_thrust, hold_acceleration,
+    tilt_for_acceleration,
 )
 from companion.control.state import NAN_COMMAND, AttitudeThrust, VehicleState, finite_inputs
 from companion.control.super_twisting import SuperTwisting
@@ -55,12 +56,15 @@ class SmoothAxis:
     def reset(self) -> None:
         self.law.reset()
 
+    def sliding(self, x: float, v: float, x_d: float, v_r: float) -> float:
+        """``s = V − V_d``, ``V_d = ẋ_r + K_p·(x_d − x)`` (m/s)."""
+        return v - (v_r + self.kp * (x_d - x))             # eq 4.18–4.19 (sign fixed, SPEC §5)
+
     def update(self, x: float, v: float, x_d: float, v_r: float, a_r: float,
                wind_accel: float, dt: float) -> tuple[float, float, float]:
         """``(a_T, s, U)``: thrust acceleration (m/s²), sliding variable (m/s) and the known
         input of ``ṡ`` (m/s²) for the observer, given the estimated wind ``F̂/m`` (m/s²)."""
-        v_d = v_r + self.kp * (x_d - x)                    # eq 4.19 (sign fixed, SPEC §5)
-        s = v - v_d                                        # eq 4.18
+        s = self.sliding(x, v, x_d, v_r)
         dv_d = a_r + self.kp * (v_r - v)                   # V̇_d, the drift of eq 4.20
         u = self.law.update(s, dt) - wind_accel            # eq 4.24–4.25: −z1 − K1… − K2∫…
         return dv_d + u, s, u                              # a_T, s, U = a_T − V̇_d (eq 4.21)
@@ -94,6 +98,20 @@ class ObserverStaController:
             part.reset()
         self._wind_n = (0.0, 0.0)
         self._pending = None
+
+    def prime(self, state: VehicleState, reference: Reference) -> None:
+        """Reset, with the observer started at the force the current lean holds,
+        ``F̂ = −m·a_hold`` (:func:`~companion.control.sta.hold_acceleration`), at its equilibrium
+        for the current sliding variables; ς and the altitude integral stay 0 (the estimate
+        carries the trim, eq 4.24 cancels it)."""
+        self.reset()
+        a_x, a_y = hold_acceleration(state)
+        p, v = state.position_ned.tolist(), state.velocity_ned.tolist()
+        pd, vd = reference.position_ned.tolist(), reference.velocity_ned.tolist()
+        m = self.mass_kg
+        self.observer.reset((-m * a_x, -m * a_y), (self.x.sliding(p[0], v[0], pd[0], vd[0]),
+                                                   self.y.sliding(p[1], v[1], pd[1], vd[1])))
+        self._wind_n = self.observer.force_n
 
     def update(self, state: VehicleState, reference: Reference, dt: float) -> AttitudeThrust:
         inputs = finite_inputs(state, reference, dt)

@@ -39,7 +39,7 @@ MIN_TILT_THRUST_WEIGHTS = 0.1
 class SlidingLaw(Protocol):
     """The discontinuous part of a sliding-mode law: ``u(s)`` in units of ``ṡ``."""
 
-    def reset(self) -> None: ...
+    def reset(self, v: float = 0.0) -> None: ...
 
     def update(self, s: float, dt: float) -> float: ...
 
@@ -55,8 +55,9 @@ class SlidingAxis:
         self.lam = lam
         self.law = law
 
-    def reset(self) -> None:
-        self.law.reset()
+    def reset(self, integral: float = 0.0) -> None:
+        """Restart the law with its integral term at ``integral`` (units of ``ẍ``)."""
+        self.law.reset(integral)
 
     def surface(self, x: float, v: float, x_d: float, v_d: float, a_d: float) -> tuple[float, float]:
         """``(s, a_d − λė)``: the sliding variable and the known part of the command."""
@@ -112,6 +113,22 @@ def acceleration_for_tilt(roll: float, pitch: float, yaw: float, thrust_n: float
     return k * (cr * sp * cy + sr * sy), k * (cr * sp * sy - sr * cy)
 
 
+def hold_acceleration(state: VehicleState) -> tuple[float, float]:
+    """The horizontal acceleration (m/s², north, east) the vehicle's current attitude gives
+    with the thrust that holds its altitude, ``T = m·g/(cosφ·cosθ)`` (eq 3.52 with a_z = 0).
+
+    At a hand-over (ArduCopter's take-off → our law) this is the trim the previous controller
+    was holding — in steady wind, the lean that balances the drag. The position laws' ``prime``
+    start their integral terms (or the observer's estimate) there, so that their first
+    set-point continues that lean instead of starting level (bumpless transfer). Only the trim
+    goes into the integrators: the response to the error at hand-over stays with the
+    proportional terms (loading it into the integral too would hide it there, to unwind at the
+    integral gain's slow rate)."""
+    roll, pitch, yaw = state.euler_rad.tolist()
+    c = math.cos(roll) * math.cos(pitch)
+    return acceleration_for_tilt(roll, pitch, yaw, GRAVITY_M_S2 / max(c, MIN_TILT_COSINE), 1.0)
+
+
 class AttitudeSta:
     """STA attitude laws giving FRD torques (N·m): roll/pitch eq 3.61–3.63, yaw eq 3.55.
 
@@ -164,6 +181,14 @@ class StaPositionController:
     def reset(self) -> None:
         for axis in (self.x, self.y, self.z):
             axis.reset()
+
+    def prime(self, state: VehicleState, reference: Reference) -> None:
+        """Reset, with the x, y integral terms ``v`` at :func:`hold_acceleration` (the
+        altitude's stays 0: the thrust law already carries m·g)."""
+        a_x, a_y = hold_acceleration(state)
+        self.x.reset(a_x)
+        self.y.reset(a_y)
+        self.z.reset()
 
     def update(self, state: VehicleState, reference: Reference, dt: float) -> AttitudeThrust:
         inputs = finite_inputs(state, reference, dt)

@@ -46,9 +46,9 @@ class SuperTwisting:
         self.integral_exponent = integral_exponent
         self.v = 0.0
 
-    def reset(self) -> None:
-        """Forget the integral state."""
-        self.v = 0.0
+    def reset(self, v: float = 0.0) -> None:
+        """Set the integral state to ``v`` (units of ``u``; default: forget it)."""
+        self.v = v
 
     def update(self, s: float, dt: float) -> float:
         """The control ``u`` for the sliding variable ``s`` after a step of ``dt`` seconds."""

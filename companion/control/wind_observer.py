@@ -12,8 +12,9 @@ second-order Levant robust differentiator driven by ``U`` estimates ``b``::
 ``sat(x/ε)`` replaces the thesis's ``sign`` (eq 4.28, ε = 0 gives ``sign`` back). The five
 variables are advanced together from their previous values by explicit Euler exactly as eq
 4.15: ``z0(k+1) = z0(k) + (v0(k) + U(k))·Δt``, ``v0(k+1) = −α0·|z0(k) − s(k)|^⅔·… + z1(k)``
-and so on, all starting at 0. Estimates with ``|F̂| < deadband`` (0.05 N, §4.4) read as 0.
-Forces are in N along NED x (north) and y (east).
+and so on, all starting at 0 (or, for a hand-over in flight, at the equilibrium of a given
+force: :meth:`WindObserver.reset`). Estimates with ``|F̂| < deadband`` (0.05 N, §4.4) read as
+0. Forces are in N along NED x (north) and y (east).
 """
 
 from __future__ import annotations
@@ -40,8 +41,11 @@ class _Differentiator:
         self.eps = boundary_layer
         self.reset()
 
-    def reset(self) -> None:
-        self.z0 = self.z1 = self.z2 = self.v0 = self.v1 = 0.0
+    def reset(self, b: float = 0.0, s: float = 0.0) -> None:
+        """Start at the equilibrium of eq 4.23 for ``ṡ = U + b`` with ``s`` at rest:
+        ``z0 = s``, ``z1 = v0 = b``, ``z2 = v1 = 0`` (all 0 by default)."""
+        self.z0, self.z1, self.v0 = s, b, b
+        self.z2 = self.v1 = 0.0
 
     def update(self, s: float, u: float, dt: float) -> float:
         z0, z1, z2, v0, v1 = self.z0, self.z1, self.z2, self.v0, self.v1
@@ -66,10 +70,15 @@ class WindObserver:
         self._y = _Differentiator(y, boundary_layer)
         self.force_n = (0.0, 0.0)
 
-    def reset(self) -> None:
-        self._x.reset()
-        self._y.reset()
-        self.force_n = (0.0, 0.0)
+    def reset(self, force_n: tuple[float, float] = (0.0, 0.0),
+              s: tuple[float, float] = (0.0, 0.0)) -> None:
+        """Forget the estimate, or start from ``force_n`` (N, NED x/y) with the sliding
+        variables at ``s`` (m/s): the differentiators at their equilibrium, so that the first
+        updates keep ``force_n`` if it is right (a bumpless hand-over)."""
+        m = self.mass_kg
+        self._x.reset(force_n[0] / m, s[0])
+        self._y.reset(force_n[1] / m, s[1])
+        self.force_n = (self._deadband(force_n[0] / m), self._deadband(force_n[1] / m))
 
     def _deadband(self, b: float) -> float:
         f = self.mass_kg * b                                                     # F̂ = m·z1

@@ -79,6 +79,7 @@ class Copter:
         self._last_gps_fix = -math.inf
         self._guided = "hold"                 # hold, takeoff, position, velocity, attitude
         self._attitude: AttitudeTarget | None = None
+        self._target_t = -math.inf            # last GUIDED position / velocity target, s
         self._rtl_stage = ""
         self._target_alt = 0.0                # take-off or RTL climb altitude, m above home
         self._idle_since: float | None = None
@@ -218,19 +219,23 @@ class Copter:
         return (thrust - 0.5) * 2.0 * self.params.get("WPNAV_SPEED_DN") / 100.0
 
     def set_position_target(self, position_ned: Sequence[float] | None,
-                            velocity_ned: Sequence[float] | None, yaw: float | None) -> bool:
-        """A GUIDED position and/or velocity target (NED m, m/s; yaw rad or None)."""
+                            velocity_ned: Sequence[float] | None, yaw: float | None,
+                            acceleration_ned: Sequence[float] | None = None) -> bool:
+        """A GUIDED position and/or velocity target (NED m, m/s; yaw rad or None) with an
+        optional acceleration (m/s², kinematic: :mod:`sitl.vehicle.position_control`)."""
         if self.mode != MODES["GUIDED"] or not self.armed or self._guided == "takeoff":
             return False
         pos = self.autopilot.pos
+        accel = acceleration_ned or (0.0, 0.0, 0.0)
         if position_ned is not None:
-            pos.set_position_target(position_ned, velocity_ned or (0.0, 0.0, 0.0), yaw)
+            pos.set_position_target(position_ned, velocity_ned or (0.0, 0.0, 0.0), yaw, accel)
             self._guided = "position"
         elif velocity_ned is not None:
-            pos.set_velocity_target(velocity_ned, yaw)
+            pos.set_velocity_target(velocity_ned, yaw, accel)
             self._guided = "velocity"
         else:
             return False
+        self._target_t = self._t
         return True
 
     # --- the loop ---------------------------------------------------------------------------
@@ -269,6 +274,9 @@ class Copter:
             return ap.step(dt, truth, position_control=False)
         if self._guided == "takeoff" and -truth.position_ned[2] >= self._target_alt - 0.1:
             self._guided = "position"   # take-off complete: hold the reached position
+        if (mode == MODES["GUIDED"] and self._guided in ("position", "velocity")
+                and self._t - self._target_t > self.params.get("GUID_TIMEOUT")):
+            ap.pos.stop_target_motion()   # mode_guided.cpp: no target for GUID_TIMEOUT s
         return ap.step(dt, truth)
 
     def _on_ground_idle(self, mode: int) -> bool:

@@ -21,6 +21,21 @@ Checked against ArduPilot's source (our own code, not a copy):
   → vertical acceleration PID ``PSC_ACCZ_P 0.5, I 1, IMAX 800, FLTE 20 Hz`` whose output (× 0.001
   in ArduPilot's cm/s² units, hence × 0.1 per m/s² here: the config holds the SI values) is
   added to the hover throttle.
+* ``AC_PosControl::input_pos_vel_accel_xy`` / ``_z`` (ArduCopter 4.x, what GUIDED's
+  ``posvelaccel_control_run`` calls with the SET_POSITION_TARGET values): the target's
+  acceleration is *kinematic*. (1) the path is advanced with its own acceleration; (2)
+  ``shape_pos_vel_accel`` sets the path's acceleration to the correction of the path's position
+  and velocity error (limited; GUIDED passes ``limit_output = false``, so the limit applies to
+  the correction alone) plus the target's acceleration; (3) the target's position and velocity
+  are themselves advanced with the target's acceleration (``update_pos_vel_accel``, the
+  references are written back), so between two messages the target moves along the kinematics
+  it was given. The path's acceleration is then the feed-forward added to the velocity PID's
+  output in ``update_xy_controller`` (``_accel_target += _accel_desired``). Consequence: a
+  constant target acceleration ``A`` with a held position cannot stay in the path (its velocity
+  would grow without bound); the path settles where its correction cancels ``A``,
+  ``A/(KPv·KPa)`` from the target (here KPv = ½·jerk/accel, KPa = jerk/accel), with zero path
+  acceleration. ``ModeGuided`` zeroes the target's velocity and acceleration after
+  ``GUID_TIMEOUT`` without a new target (:meth:`PositionController.stop_target_motion`).
 * ``libraries/AC_AttitudeControl/AC_AttitudeControl_Multi.cpp`` —
   ``update_althold_lean_angle_max``: lean limit ``acos(throttle / (0.8·throttle_max))`` filtered
   by ``ATC_ANG_LIM_TC``, combined with ``ANGLE_MAX``.
@@ -188,22 +203,28 @@ class _Path:
         self.vel = list(vel)
         self.accel = [0.0] * len(self.pos)
 
-    def to_position(self, pos_cmd: Sequence[float], vel_cmd: Sequence[float], dt: float) -> None:
-        """Move towards ``pos_cmd`` moving at ``vel_cmd``, within the limits, for one step."""
+    def to_position(self, pos_cmd: Sequence[float], vel_cmd: Sequence[float],
+                    accel_cmd: Sequence[float], dt: float) -> None:
+        """Move towards ``pos_cmd`` moving at ``vel_cmd`` with the feed-forward ``accel_cmd``,
+        within the limits, for one step."""
         error = [c - p for c, p in zip(pos_cmd, self.pos)]
         correction = _sqrt_vector(error, 0.5 * self.jerk_max / self.accel_max,
                                   0.5 * self.accel_max, dt)
         velocity = [c + v for c, v in zip(self.limit_velocity(correction), vel_cmd)]
-        self._accelerate(velocity, dt)
+        self._accelerate(velocity, accel_cmd, dt)
 
-    def to_velocity(self, vel_cmd: Sequence[float], dt: float) -> None:
-        """Move towards velocity ``vel_cmd`` (limited) for one step; the position follows."""
-        self._accelerate(self.limit_velocity(list(vel_cmd)), dt)
+    def to_velocity(self, vel_cmd: Sequence[float], accel_cmd: Sequence[float],
+                    dt: float) -> None:
+        """Move towards velocity ``vel_cmd`` (limited) with the feed-forward ``accel_cmd`` for
+        one step; the position follows."""
+        self._accelerate(self.limit_velocity(list(vel_cmd)), accel_cmd, dt)
 
-    def _accelerate(self, velocity: Sequence[float], dt: float) -> None:
+    def _accelerate(self, velocity: Sequence[float], accel_cmd: Sequence[float],
+                    dt: float) -> None:
         error = [v - w for v, w in zip(velocity, self.vel)]
         wanted = _sqrt_vector(error, self.jerk_max / self.accel_max, self.jerk_max, dt)
         wanted, _ = _limit_norm(wanted, self.accel_max)
+        wanted = [w + a for w, a in zip(wanted, accel_cmd)]   # shape_vel_accel: + accel_input
         delta, _ = _limit_norm([w - a for w, a in zip(wanted, self.accel)], self.jerk_max * dt)
         self.accel = [a + d for a, d in zip(self.accel, delta)]
         self.pos = [p + v * dt + 0.5 * a * dt * dt for p, v, a in zip(self.pos, self.vel, self.accel)]
@@ -232,6 +253,7 @@ class PositionController:
         self._z_mode = "position"
         self._pos_cmd: Vector = [0.0, 0.0, 0.0]
         self._vel_cmd: Vector = [0.0, 0.0, 0.0]
+        self._accel_cmd: Vector = [0.0, 0.0, 0.0]
         self._attitude_cmd = (0.0, 0.0)
         self.yaw_target = 0.0
         self.throttle = g.thst_hover
@@ -256,26 +278,38 @@ class PositionController:
         self._pid_az.reset(self.throttle - self.hover_throttle)
         self._xy_mode = self._z_mode = "position"
         self._pos_cmd = list(p)
-        self._vel_cmd = [0.0, 0.0, 0.0]
+        self.stop_target_motion()
         self.yaw_target = euler_from_quat(state.quaternion)[2]
         self._lean_limit = self._althold_lean_limit(self.throttle)
         self._xy_limited = False
 
     def set_position_target(self, position_ned: Sequence[float],
                             velocity_ned: Sequence[float] = (0.0, 0.0, 0.0),
-                            yaw: float | None = None) -> None:
-        """Fly to ``position_ned`` (m) with feedforward ``velocity_ned`` (m/s) — e.g.
+                            yaw: float | None = None,
+                            acceleration_ned: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
+        """Fly to ``position_ned`` (m) with feedforward ``velocity_ned`` (m/s) and
+        ``acceleration_ned`` (m/s², kinematic: see the module docstring) — e.g.
         SET_POSITION_TARGET_LOCAL_NED, LOITER-like hold; ``yaw`` (rad) None keeps the heading."""
         self._xy_mode = self._z_mode = "position"
         self._pos_cmd = [float(x) for x in position_ned]
         self._vel_cmd = [float(x) for x in velocity_ned]
+        self._accel_cmd = [float(x) for x in acceleration_ned]
         self._set_yaw(yaw)
 
-    def set_velocity_target(self, velocity_ned: Sequence[float], yaw: float | None = None) -> None:
-        """Fly at ``velocity_ned`` (m/s, limited to the WPNAV speeds)."""
+    def set_velocity_target(self, velocity_ned: Sequence[float], yaw: float | None = None,
+                            acceleration_ned: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
+        """Fly at ``velocity_ned`` (m/s, limited to the WPNAV speeds), changing at
+        ``acceleration_ned`` (m/s²)."""
         self._xy_mode = self._z_mode = "velocity"
         self._vel_cmd = [float(x) for x in velocity_ned]
+        self._accel_cmd = [float(x) for x in acceleration_ned]
         self._set_yaw(yaw)
+
+    def stop_target_motion(self) -> None:
+        """Zero the target's velocity and acceleration, keeping its position (ModeGuided after
+        ``GUID_TIMEOUT`` without a new target)."""
+        self._vel_cmd = [0.0, 0.0, 0.0]
+        self._accel_cmd = [0.0, 0.0, 0.0]
 
     def set_climb_rate_target(self, climb_rate: float, roll: float, pitch: float,
                               yaw: float) -> None:
@@ -284,6 +318,7 @@ class PositionController:
         self._xy_mode = "attitude"
         self._z_mode = "velocity"
         self._vel_cmd[2] = -float(climb_rate)
+        self._accel_cmd[2] = 0.0
         self._attitude_cmd = (float(roll), float(pitch))
         self.yaw_target = float(yaw)
 
@@ -296,7 +331,7 @@ class PositionController:
         self._xy_mode = "position"
         self._z_mode = "land"
         self._pos_cmd[:2] = self._xy.pos
-        self._vel_cmd = [0.0, 0.0, 0.0]
+        self.stop_target_motion()
 
     def _set_yaw(self, yaw: float | None) -> None:
         if yaw is not None:
@@ -323,19 +358,29 @@ class PositionController:
         return AttitudeSetpoint(roll, pitch, self.yaw_target, self.throttle)
 
     def _shape(self, dt: float, state: VehicleState) -> None:
-        cmd_p, cmd_v = self._pos_cmd, self._vel_cmd
+        cmd_p, cmd_v, cmd_a = self._pos_cmd, self._vel_cmd, self._accel_cmd
         if self._xy_mode == "position":
-            self._xy.to_position(cmd_p[:2], cmd_v[:2], dt)
+            self._xy.to_position(cmd_p[:2], cmd_v[:2], cmd_a[:2], dt)
         elif self._xy_mode == "velocity":
-            self._xy.to_velocity(cmd_v[:2], dt)
+            self._xy.to_velocity(cmd_v[:2], cmd_a[:2], dt)
         else:
             self._xy.reset(state.position_ned[:2], state.velocity_ned[:2])
         if self._z_mode == "position":
-            self._z.to_position(cmd_p[2:], cmd_v[2:], dt)
+            self._z.to_position(cmd_p[2:], cmd_v[2:], cmd_a[2:], dt)
         elif self._z_mode == "velocity":
-            self._z.to_velocity(cmd_v[2:], dt)
+            self._z.to_velocity(cmd_v[2:], cmd_a[2:], dt)
         else:
-            self._z.to_velocity([self.land_descent_speed(-state.position_ned[2])], dt)
+            self._z.to_velocity([self.land_descent_speed(-state.position_ned[2])], [0.0], dt)
+        self._advance_target(dt)
+
+    def _advance_target(self, dt: float) -> None:
+        """Step (3) of ``input_pos_vel_accel``: the target moves along its own kinematics."""
+        moving = [axis for axis, mode in ((0, self._xy_mode), (1, self._xy_mode),
+                                          (2, self._z_mode)) if mode in ("position", "velocity")]
+        p, v, a = self._pos_cmd, self._vel_cmd, self._accel_cmd
+        for k in moving:
+            p[k] += v[k] * dt + 0.5 * a[k] * dt * dt
+            v[k] += a[k] * dt
 
     def _update_xy(self, dt: float, state: VehicleState, yaw: float) -> tuple[float, float]:
         g = self.gains

@@ -27,8 +27,10 @@ Checked against ArduPilot (ArduCopter/GCS_Mavlink.cpp, libraries/GCS_MAVLink/GCS
   the throttle-ignore bit; no ACK exists for it;
 * SET_POSITION_TARGET_LOCAL_NED (frames LOCAL_NED, LOCAL_OFFSET_NED, BODY_NED,
   BODY_OFFSET_NED) and SET_POSITION_TARGET_GLOBAL_INT (MSL or home-relative altitude);
-  position and/or velocity, yaw optional; acceleration-only targets are ignored (our position
-  controller has no acceleration input yet);
+  position and/or velocity, each with an optional acceleration (kinematic feed-forward as
+  ``AC_PosControl::input_pos_vel_accel_xy`` uses it, :mod:`sitl.vehicle.position_control`;
+  zeroed with the velocity after GUID_TIMEOUT without a new target), yaw optional;
+  acceleration-only targets are ignored;
 * TIMESYNC requests (tc1 = 0) answered with our time in ns; SETUP_SIGNING sets the key of
   every channel (``GCS_MAVLINK::handle_setup_signing``); GET_HOME_POSITION sends
   HOME_POSITION; MAVFTP requests get a NAK (we serve no files, so MAVProxy falls back to the
@@ -326,7 +328,7 @@ class SimVehicle:
         values = [msg.vx, msg.vy, msg.vz, msg.yaw]
         truth = self.world.truth()
         yaw_now = euler_from_quat(truth.quaternion)[2]
-        position = velocity = None
+        position = velocity = acceleration = None
         if not mask & _POS_IGNORE:
             if msg.get_type() == "SET_POSITION_TARGET_GLOBAL_INT":
                 position = self._global_to_ned(msg)
@@ -335,6 +337,9 @@ class SimVehicle:
                 position = (msg.x, msg.y, msg.z)
         if not mask & _VEL_IGNORE:
             velocity = (msg.vx, msg.vy, msg.vz)
+        if not mask & _ACC_IGNORE:
+            acceleration = (msg.afx, msg.afy, msg.afz)
+            values += acceleration
         if not all(math.isfinite(v) for v in values) or (position is not None
                                                           and not all(map(math.isfinite, position))):
             return None
@@ -349,12 +354,14 @@ class SimVehicle:
                     position = rotate_body_to_ned(heading, position)
                 if offset:
                     position = tuple(p + c for p, c in zip(position, truth.position_ned))
-            if velocity is not None and body:
+            if body and velocity is not None:
                 velocity = rotate_body_to_ned(heading, velocity)
+            if body and acceleration is not None:
+                acceleration = rotate_body_to_ned(heading, acceleration)
         yaw = None if mask & _YAW_IGNORE else msg.yaw
         if position is None and velocity is None:
             return None
-        return position, velocity, yaw
+        return position, velocity, yaw, acceleration
 
     def _global_to_ned(self, msg: mavlink.MAVLink_message) -> tuple[float, float, float]:
         home = self.home

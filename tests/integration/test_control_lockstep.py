@@ -17,6 +17,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 import sitl.scenario_run as scenario_run
+from companion.app.attitude_pilot import AttitudePilot
 from companion.app.core import CoreConfig
 from companion.app.scenario import load_scenario
 from companion.estimation.recovery import VirtualBranch
@@ -54,8 +55,9 @@ def fly(scenario, out: Path, seed: int = 1, **kwargs) -> dict:
 
 @pytest.mark.parametrize("altitude", [1.0, 3.0])
 def test_takeoff_and_hover(tmp_path: Path, altitude: float) -> None:
-    # Calm air, 8 s of hold after 3 s of settling. Measured control RMS (seed 1): x 0.26 / 0.28,
-    # y 0.09 / 0.10, z 0.012 / 0.012 m at 1 m / 3 m (x: the hand-over from ArduCopter's climb).
+    # Calm air, 8 s of hold after 3 s of settling. Measured control RMS (seed 1): x 0.16 / 0.17,
+    # y 0.07 / 0.09, z 0.012 / 0.012 m at 1 m / 3 m (x: the hand-over from ArduCopter's climb,
+    # whose estimate differs from the voted one; 0.26 / 0.28 before the bumpless hand-over).
     # Asserted: x, y < 0.4 m, z < 0.05 m, max |z| error of the truth < 0.5 m, landed.
     summary = fly(scenario(tmp_path, altitude=altitude), tmp_path / "run")
     control = summary["metrics"]["control_rms_m"]
@@ -98,24 +100,86 @@ def test_rectangle_reaches_its_setpoints(tmp_path: Path) -> None:
 STEADY_WIND = "[wind]\nsteady_speed_m_s = 6.0\nsteady_from_deg = 270.0"
 
 
-def test_observer_sta_beats_sta_without_observer_in_steady_wind(tmp_path: Path) -> None:
-    # 6 m/s from the west: ≈ 0.9 N of drag towards the east (+y). Measured control RMS on y
-    # (seeds 1, 2, 3): obs_sta 0.269 / 0.270 / 0.266, sta 0.508 / 0.446 / 0.488, pid 0.033 /
-    # 0.031 / 0.028: ratio obs_sta / sta ≤ 0.61. Asserted: obs_sta below 0.75 × sta.
+def _from_rest(vehicle, scenario_) -> AttitudePilot:
+    """The law starting level with zero integrators in the wind (the thesis's setting)."""
+    return AttitudePilot(vehicle, scenario_.controller, bumpless=False)
+
+
+def test_observer_sta_beats_sta_without_observer_in_steady_wind_from_rest(tmp_path: Path) -> None:
+    # 6 m/s from the west: ≈ 0.9 N of drag towards the east (+y), both laws starting from rest
+    # at the hand-over (as in the thesis's simulations). Measured control RMS on y (seeds 1, 2,
+    # 3): obs_sta 0.269 / 0.270 / 0.266, sta 0.508 / 0.446 / 0.488: ratio ≤ 0.61. Asserted:
+    # obs_sta below 0.75 × sta. With the bumpless hand-over (the default) the STA's integral
+    # starts at the trim too and the two tie: obs_sta 0.068 / 0.056 / 0.072, sta 0.080 / 0.074
+    # / 0.059 — in steady wind the observer's gain over the STA is the integral's wind-up time.
     base = scenario(tmp_path, duration=12.0, settle=5.0, extra=STEADY_WIND)
-    rms = {c: fly(replace(base, controller=c), tmp_path / c)["metrics"]["control_rms_m"]["y"]
-           for c in ("obs_sta", "sta")}
+    rms = {c: fly(replace(base, controller=c), tmp_path / c, controller_factory=_from_rest)
+           ["metrics"]["control_rms_m"]["y"] for c in ("obs_sta", "sta")}
     assert rms["obs_sta"] < 0.75 * rms["sta"], rms
 
 
-@pytest.mark.xfail(strict=True, reason="measured: in this loop the ArduPilot-style PID holds the "
-                   "6 m/s wind tighter (control RMS y 0.03 m, seeds 1–3) than obs_sta (0.27 m); see "
-                   "sitl/reproduce_wind.py and the issue 7 report")
+@pytest.mark.xfail(strict=True, reason="measured: the ArduPilot-style PID at ArduPilot's default "
+                   "gains holds the 6 m/s wind tighter (control RMS y 0.024–0.027 m, seeds 1–3) "
+                   "than obs_sta at the thesis's gains (0.056–0.072 m); see the docstring")
 def test_observer_sta_beats_pid_in_steady_wind(tmp_path: Path) -> None:
+    """Why the ordering of the thesis does not hold here (control RMS y, 6 m/s, seeds 1–3):
+
+    * (a) the hand-over: from rest obs_sta 0.27 m, pid 0.03 m; the bumpless hand-over brings
+      obs_sta to 0.056–0.072 m (pid 0.024–0.027 m) — most of the gap, not all of it;
+    * (b) convergence: primed from ArduCopter's lean the estimate starts at 0.58 N for 0.88 N
+      of drag, and its mission error is 0.055 N RMS — not what is left;
+    * (c) bandwidth: the thesis's smooth law (K_p 1, K1 0.5, K2 0.25, Table 4.1) is about 4×
+      softer than ArduPilot's PSC_VELXY (P 2, I 1, D 0.5). The PID with obs_sta's numbers
+      (velocity P = K1, I = K2, D 0) flies 0.19–0.49 m on y and up to 1.0 m on x, far behind
+      obs_sta: at equal gains the observer law wins; at ArduPilot's defaults it does not;
+    * (d) observer noise: with the estimate frozen at its primed value obs_sta flies 0.028–
+      0.047 m; the live estimate's fluctuation (std 0.08 N) costs ≈ 0.03 m.
+
+    The thesis's own comparison at equal bandwidth is obs_sta against sta (the test above).
+    """
     base = scenario(tmp_path, duration=12.0, settle=5.0, extra=STEADY_WIND)
     rms = {c: fly(replace(base, controller=c), tmp_path / c)["metrics"]["control_rms_m"]["y"]
            for c in ("obs_sta", "pid")}
     assert rms["obs_sta"] < rms["pid"], rms
+
+
+# ----------------------------------------------------------------------------- ardupilot_ff
+# ArduCopter's own position controller (flying on the simulator's truth) fed position targets,
+# with the wind observer's feed-forward (companion/control/wind_feedforward.py). Errors here are
+# the truth's (``rms_m``): the companion's voted estimate is not what ArduCopter flies on.
+
+GUST = STEADY_WIND.replace("6.0", "4.0") + """
+[[wind.gusts]]
+start_s = 18.0
+duration_s = 4.0
+amplitude_m_s = 4.0
+from_deg = 270.0"""
+
+
+def test_ardupilot_ff_estimates_the_steady_wind_and_holds_the_setpoint(tmp_path: Path) -> None:
+    # 6 m/s from the west, 0.88 N of drag. Measured (seeds 1, 2, 3): observer error 0.044 /
+    # 0.038 / 0.057 N RMS; horizontal RMS of the truth 0.013 / 0.015 / 0.014 m (plain ardupilot
+    # 0.004 m: the feed-forward's residue costs ≈ 1 cm). Asserted: < 0.1 N and < 0.03 m.
+    from sitl.wind_sweep import run_metrics
+    fly(scenario(tmp_path, duration=12.0, settle=5.0, controller="ardupilot_ff",
+                 extra=STEADY_WIND), tmp_path / "run")
+    metrics = run_metrics(tmp_path / "run")
+    assert metrics["observer_mean_true_n"] > 0.8
+    assert metrics["observer_rms_error_n"] < 0.1 and metrics["rms_m"] < 0.03, metrics
+
+
+@pytest.mark.xfail(strict=True, reason="measured: a 4 s 1−cos gust of +4 m/s on 4 m/s steady: "
+                   "ardupilot_ff 0.162–0.165 m RMS vs ardupilot 0.129 m (seeds 1–3); Table 4.2's "
+                   "α2 = 0.05 lets the estimate follow only slow changes (error 0.42 N RMS for "
+                   "0.57 N mean), so the feed-forward arrives late")
+def test_ardupilot_ff_beats_ardupilot_in_a_gust(tmp_path: Path) -> None:
+    from sitl.wind_sweep import run_metrics
+    base = scenario(tmp_path, duration=12.0, settle=5.0, extra=GUST)
+    rms = {}
+    for c in ("ardupilot", "ardupilot_ff"):
+        fly(replace(base, controller=c), tmp_path / c)
+        rms[c] = run_metrics(tmp_path / c)["rms_m"]
+    assert rms["ardupilot_ff"] < rms["ardupilot"], rms
 
 
 # ----------------------------------------------------------------------------- safety
