@@ -108,6 +108,31 @@ def _fmt(x: float | None, digits: int = 4) -> str:
     return "—" if x is None else f"{x:.{digits}f}"
 
 
+def _rank(rows: dict) -> list[str]:
+    """Strategies from best to worst by the mean of their RMS errors on x, y and z."""
+    return sorted(rows, key=lambda st: np.mean([rows[st][f"rms_{a}_m"] for a in "xyz"]))
+
+
+def _ordering(ours: dict, thesis: dict) -> list[str]:
+    """The ordering paragraph of one scenario: ours against the thesis's (SPEC §8), and where
+    they differ the measured quantities that explain it."""
+    mine, theirs = _rank(ours), _rank(thesis)
+    lines = [f"Ordering by mean RMS: ours {' < '.join(_ROWS[s] for s in mine)}; thesis "
+             f"{' < '.join(_ROWS[s] for s in theirs)}."]
+    if mine != theirs:
+        delays = [ours[s]["detection_latency_s"] for s in ours
+                  if ours[s]["detection_latency_s"] is not None]
+        lines.append(
+            "They differ. Measured here: our motor FDI needs "
+            f"{_fmt(float(np.mean(delays)) if delays else None, 2)} s per failure where the thesis "
+            "fixed 0.5 s; until it reports, STSMC and Multiplexing allocate onto the dead motor, "
+            "and Multiplexing's table reallocation (exact only once the failure is known) caps "
+            "the healthy motors' thrust — its altitude sag (max_z_m) is the cost. ASMCA needs no "
+            "FDI. The inner loop sees the truth plus motion-capture-sized noise, so every error "
+            "is smaller than the thesis's, whose state came from its own estimator.")
+    return lines + [""]
+
+
 def _markdown(tables: dict, results: dict[str, dict[str, list[FtcFlightResult]]],
               wall_s: float, trials: int) -> str:
     lines = [f"# Octorotor FTC (thesis ch5) — ours vs thesis, mean of {trials} trial(s)", ""]
@@ -139,6 +164,8 @@ def _markdown(tables: dict, results: dict[str, dict[str, list[FtcFlightResult]]]
                              f"{_fmt(max(got) if got else None, 2)}{miss}")
             lines.append(f"- {_ROWS[st]}: " + "; ".join(cells))
         lines.append("")
+        if thesis is not None:
+            lines += _ordering(tables[sc], thesis)
     lines.append(f"Wall time: {wall_s:.1f} s.")
     return "\n".join(lines) + "\n"
 

@@ -99,6 +99,8 @@ def test_reproduce_writes_the_contract(tmp_path) -> None:
     assert written["thesis"]["ftc_hover"]["multiplexing"]["rms_x_m"] == 0.0621
     for name in ("tables.md", "box_ftc_hover.png", "altitude_ftc_square.png"):
         assert (tmp_path / name).stat().st_size > 0
+    markdown = (tmp_path / "tables.md").read_text()
+    assert markdown.count("Ordering by mean RMS: ours ") == len(SCENARIOS)   # and the thesis's
     for name in BEYOND:                       # flown by reproduce_ftc(..., beyond=True)
         _, spec = load_ftc_scenario(name)
         assert spec.faults and spec.duration_s == 45.0
