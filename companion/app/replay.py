@@ -37,14 +37,13 @@ from companion.estimation.perception_config import load_named_perception_config
 from companion.link import ArduPilotLink
 from companion.link.tlog import TlogReplay, TruthFix
 from companion.model.frames import quat_from_euler, rotate_body_to_ned, wrap_pi
+from companion.app.summary import DETECTIONS, false_alarms, latency
 from companion.model.params import load_named_vehicle
 from companion.samples import GpsSample, MagSample
 
 #: SIM_* parameters whose non-zero value is a fault injection (ArduCopter SITL names)
 _FAULT_PARAMS = ("SIM_GPS1_GLTCH", "SIM_GPS2_GLTCH", "SIM_ENGINE_FAIL", "SIM_ACC", "SIM_GYR",
                  "SIM_FTC_")
-#: event kinds that are detections (latency, false alarms)
-_DETECTIONS = ("detected", "motor_failure")
 
 
 @dataclass
@@ -145,21 +144,13 @@ def _summary(log: Path, vehicle: str, duration: float, source: TlogReplay,
              events: list[dict], errors: list[float], link: ArduPilotLink,
              motor_fdi: MotorFdi) -> dict:
     start = _injection_start(source)
-    detected = [e for e in events if e["kind"] in _DETECTIONS]
-    identified = [e for e in events if e["kind"] == "identified"]
-
-    def latency(found: list[dict]) -> float | None:
-        after = [] if start is None else [e["t"] - start for e in found if e["t"] >= start]
-        return round(min(after), 3) if after else None
-
-    false_alarms = len([e for e in detected if start is None or e["t"] < start])
     return {
         "scenario": log.stem, "seed": None, "vehicle": vehicle, "duration_s": round(duration, 3),
         "events": events,
         "metrics": {
-            "detection_latency_s": latency(detected),
-            "identification_latency_s": latency(identified),
-            "false_alarms": false_alarms,
+            "detection_latency_s": latency(events, DETECTIONS, start),
+            "identification_latency_s": latency(events, ("identified",), start),
+            "false_alarms": false_alarms(events, start),
             "voter_error_rms_m": (round(float(np.sqrt(np.mean(np.square(errors)))), 3)
                                   if errors else None),
             "voter_error_max_m": round(max(errors), 3) if errors else None,

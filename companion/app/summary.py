@@ -33,16 +33,22 @@ def _round(value: float | None, digits: int = 4) -> float | None:
     return None if value is None or not math.isfinite(value) else round(float(value), digits)
 
 
-def _latency(events: Sequence[Mapping], kind: str, start: float | None) -> float | None:
+#: event kinds that are a detection: of a sensor or estimator fault, or of a motor's
+DETECTIONS = ("detected", "motor_failure")
+
+
+def latency(events: Sequence[Mapping], kinds: Sequence[str],
+            start: float | None) -> float | None:
+    """Seconds from ``start`` to the first event of ``kinds`` at or after it (None without)."""
     if start is None:
         return None
-    after = [e["t"] - start for e in events if e["kind"] == kind and e["t"] >= start]
+    after = [e["t"] - start for e in events if e["kind"] in kinds and e["t"] >= start]
     return _round(min(after), 3) if after else None
 
 
 def false_alarms(events: Sequence[Mapping], first_fault_t: float | None) -> int:
     """Detections before the first fault (all of them when nothing was injected)."""
-    return sum(1 for e in events if e["kind"] == "detected"
+    return sum(1 for e in events if e["kind"] in DETECTIONS
                and (first_fault_t is None or e["t"] < first_fault_t))
 
 
@@ -64,8 +70,8 @@ def build_summary(*, scenario: str, seed: int | None, vehicle: str, duration_s: 
     control_rms_m, _ = _per_axis(errors.control)
     cpu = np.asarray(errors.cpu_us, dtype=float)
     metrics = {
-        "detection_latency_s": _latency(events, "detected", first_fault_t),
-        "identification_latency_s": _latency(events, "identified", first_fault_t),
+        "detection_latency_s": latency(events, DETECTIONS, first_fault_t),
+        "identification_latency_s": latency(events, ("identified",), first_fault_t),
         "false_alarms": false_alarms(events, first_fault_t),
         "voter_error_rms_m": (_round(float(np.sqrt(np.mean(np.square(errors.voter)))))
                               if errors.voter else None),
