@@ -77,11 +77,14 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Protocol
 
+import numpy as np
+
 from companion.config import ConfigError, load_toml
 from companion.faults import Fault, FaultError, faults_from_tables
 from companion.faults.vocabulary import motor_index
 from companion.model.frames import euler_from_quat
 from companion.model.params import VehicleParams, config_dir, load_named_vehicle
+from companion.model.rotors import QuadraticRotor
 from companion.model.servo_map import ServoMap
 from companion.samples import RangeSample, Sample
 from sitl.physics.state import TruthState
@@ -417,6 +420,39 @@ class JsonBackend:
         return 0.0 if truth.on_ground else NO_RANGE_M
 
 
+def motor_parm(vehicle: VehicleParams) -> str:
+    """ArduPilot's motor output stage for our rotor model (a parameter file's text): the thrust
+    linearisation that makes its mixer's normalised thrust commands our thrusts.
+
+    ArduPilot turns a motor's normalised thrust t ∈ [0, 1] into the actuator
+    ``a = SPIN_MIN + (SPIN_MAX − SPIN_MIN)·c(t)`` with the thrust curve
+    ``c⁻¹(a) = (1 − e)·a + e·a²``, e = MOT_THST_EXPO (``AP_MotorsMulticopter::thrust_to_actuator``,
+    ``apply_thrust_curve_and_volt_scaling``), then PWM = ``MOT_PWM_MIN + a·(MOT_PWM_MAX −
+    MOT_PWM_MIN)``. Our quadratic rotor (:class:`~companion.model.rotors.QuadraticRotor`) gives
+    ``f = f_max·a²`` with a linear in PWM over its range: e = 1, SPIN_MIN = SPIN_ARM = 0,
+    SPIN_MAX = 1 and our PWM range make ArduPilot's t exactly ``f / f_max``; MOT_THST_HOVER
+    starts at the nominal hover's ``F_hover / f_max`` (ArduPilot learns it in flight). Without
+    this (copter-octaquad.parm: MOT_THST_EXPO 0) ArduPilot takes our thrust as linear in the
+    command, and an allocation that doubles a motor's thrust saturates it. ValueError for
+    another rotor map (a polynomial rotor has no exact ArduPilot curve)."""
+    rotor = vehicle.rotor
+    if not isinstance(rotor, QuadraticRotor):
+        raise ValueError(f"{vehicle.name}: rotor map {type(rotor).__name__} has no exact "
+                         "ArduPilot thrust curve (only the quadratic map)")
+    hover = float(np.mean(vehicle.hover_thrusts_n())) / rotor.f_max_n
+    return "\n".join([
+        f"# {vehicle.name}'s motors as our physics models them (sitl/json_backend.py motor_parm):",
+        "# f = f_max * a^2, a linear in PWM over [MOT_PWM_MIN, MOT_PWM_MAX].",
+        "MOT_THST_EXPO 1",
+        "MOT_SPIN_ARM 0",
+        "MOT_SPIN_MIN 0",
+        "MOT_SPIN_MAX 1",
+        f"MOT_PWM_MIN {rotor.pwm_min_us:g}",
+        f"MOT_PWM_MAX {rotor.pwm_max_us:g}",
+        f"MOT_THST_HOVER {hover:.4f}",
+    ]) + "\n"
+
+
 def _check_motors(faults: Sequence[Fault], vehicle: VehicleParams) -> None:
     for fault in faults:
         if fault.target.startswith("motor") and motor_index(fault.target) >= vehicle.n_motors:
@@ -457,6 +493,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="SERVO number (1-based) driving each of our motors, in our motor "
                              "order, e.g. 1,6,4,7,3,8,2,5 (default: ArduPilot's QUAD/X or "
                              "OCTAQUAD/X order for the vehicle's frame)")
+    parser.add_argument("--motor-parm", default=None, metavar="FILE",
+                        help="write ArduPilot's motor parameters for the vehicle's rotor model "
+                             "(motor_parm: MOT_THST_EXPO, MOT_SPIN_*, MOT_PWM_*) to FILE, for "
+                             "arducopter --defaults")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     try:
@@ -471,6 +511,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         vehicle = load_named_vehicle(args.vehicle or "tarot650")
         if clock is not None:
             _check_motors(clock.faults, vehicle)
+        if args.motor_parm is not None:
+            Path(args.motor_parm).write_text(motor_parm(vehicle), encoding="utf-8")
         sensors = load_sensor_config(default_sensor_config_path())
         servo_map = vehicle.servo_map
         if args.servo_map is not None:

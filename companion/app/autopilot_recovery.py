@@ -57,6 +57,18 @@ ArduPilot's estimate: nothing is sent. When it is 2 and the faulty rangefinder i
 uses (the first downward one, ``lidar1``), ``height_source``: ``EK3_SRC1_POSZ`` = 1 (barometer);
 set back when the run ends.
 
+**Motors** (the Modulo-X8 with ArduPilot's dynamic scripting matrix, ``[mixer]``):
+``switch_mixer`` — the motor guard's table entry for the motors failed so far
+(:attr:`~companion.app.motor_guard.MotorGuard.mixing`, given to :meth:`AutopilotRecovery.mixer`)
+becomes PARAM_SET ``FTC_MIX`` = its failure mask, which ``scripts/ftc_mixer.lua``
+(:mod:`companion.control.ardupilot_mixer`: the protocol) loads into ArduPilot's mixer. The script
+is there when the autopilot reported ``FTC_MIX_LD`` (read at the start with the other
+parameters); otherwise nothing is sent and the request is ``refused``. After the echo of
+``FTC_MIX``, ``FTC_MIX_LD`` is read every ``confirm_s`` until it shows the mask — then the
+``recovered`` event names the motors, the ArduPilot outputs and the entry — or, after
+``confirm_timeout_s``, ``refused``. Not restored in flight (a failed motor does not come back);
+FTC_MIX is set back (normally to 0, the nominal matrix) when the run ends, after the landing.
+
 Each action taken is a ``recovered`` event, each one taken back a ``restored`` event (``extra``:
 ``action``, ``mechanism``, ``notice`` — the operator's STATUSTEXT, :mod:`companion.app.notices`).
 """
@@ -72,10 +84,13 @@ from pathlib import Path
 import numpy as np
 
 from companion.config import load_toml
+from companion.control.ardupilot_mixer import (LOADED_PARAM, MIX_PARAM, failure_mask,
+                                               vehicle_table)
+from companion.control.mixing import MixingEntry
 from companion.estimation.perception import PerceptionOutput
 from companion.events import Event
 from companion.link.commands import Command, ParamRead, ParamSet
-from companion.model.params import config_dir
+from companion.model.params import VehicleParams, config_dir
 from companion.samples import NavSample, Sample
 
 #: the GPS receivers a position-source fault may name, and their 0-based AP_GPS index
@@ -86,14 +101,16 @@ GPS_PARAMS = ("GPS_AUTO_SWITCH", "GPS_PRIMARY")
 IMU_PARAMS = {"imu1": "INS_USE", "imu2": "INS_USE2"}
 #: EKF3's height source (AP_NavEKF_Source): 1 barometer, 2 rangefinder
 HEIGHT_SOURCE, BARO, RANGEFINDER = "EK3_SRC1_POSZ", 1.0, 2.0
-SWITCH, CORRECT, EXCLUDE, HEIGHT = ("switch_receiver", "correct_targets", "exclude_imu",
-                                    "height_source")
+SWITCH, CORRECT, EXCLUDE, HEIGHT, MIXER = ("switch_receiver", "correct_targets", "exclude_imu",
+                                           "height_source", "switch_mixer")
 #: when ``correct_targets`` applies
 CORRECT_WHEN = ("never", "when_not_switched", "always")
 MECHANISM = {SWITCH: "PARAM_SET GPS_AUTO_SWITCH, GPS_PRIMARY",
              CORRECT: "SET_POSITION_TARGET_LOCAL_NED corrected by LOCAL_POSITION_NED",
              EXCLUDE: "PARAM_SET INS_USE / INS_USE2",
-             HEIGHT: "PARAM_SET EK3_SRC1_POSZ"}
+             HEIGHT: "PARAM_SET EK3_SRC1_POSZ",
+             MIXER: f"PARAM_SET {MIX_PARAM}, ftc_mixer.lua loads the entry, {LOADED_PARAM} "
+                    "echoes it"}
 
 
 @dataclass(frozen=True)
@@ -107,6 +124,9 @@ class AutopilotRecoveryConfig:
     nav_timeout_s: float = 0.5
     exclude_imu: bool = True
     height_source: bool = True
+    switch_mixer: bool = True
+    confirm_s: float = 0.2
+    confirm_timeout_s: float = 3.0
     retry_s: float = 1.0
     max_attempts: int = 5
     notices_rate_hz: float = 2.0
@@ -125,6 +145,7 @@ def load_recovery_config(path: str | Path) -> AutopilotRecoveryConfig:
     """A recovery config; bad or unknown keys raise a ConfigError naming file, key, range."""
     root = load_toml(path)
     pos, imu, lidar = root.section("position"), root.section("imu"), root.section("lidar")
+    mixer = root.section("mixer")
     common, notices = root.section("params"), root.section("notices")
     config = AutopilotRecoveryConfig(
         switch_receiver=pos.boolean("switch_receiver"),
@@ -134,12 +155,15 @@ def load_recovery_config(path: str | Path) -> AutopilotRecoveryConfig:
         nav_timeout_s=pos.number("nav_timeout_s", 0.05, 5.0),
         exclude_imu=imu.boolean("exclude_imu"),
         height_source=lidar.boolean("height_source"),
+        switch_mixer=mixer.boolean("switch_mixer"),
+        confirm_s=mixer.number("confirm_s", 0.02, 5.0),
+        confirm_timeout_s=mixer.number("confirm_timeout_s", 0.1, 30.0),
         retry_s=common.number("retry_s", 0.1, 10.0),
         max_attempts=common.integer("max_attempts", 1, 100),
         notices_rate_hz=notices.number("rate_hz", 0.1, 20.0),
         notices_burst=notices.integer("burst", 1, 50),
         notices_queue=notices.integer("queue", 1, 1000))
-    for table in (pos, imu, lidar, common, notices, root):
+    for table in (pos, imu, lidar, mixer, common, notices, root):
         table.finish()
     return config
 
@@ -161,6 +185,16 @@ class _ParamWrite:
 
 
 @dataclass
+class _MixerRequest:
+    """An entry sent as FTC_MIX = ``mask`` at ``since`` (s), awaiting FTC_MIX_LD = ``mask``."""
+
+    entry: MixingEntry
+    mask: int
+    since: float
+    last_read_s: float = -math.inf
+
+
+@dataclass
 class _Episode:
     """One receiver's fault on the autopilot: what was done, the correction's baseline."""
 
@@ -172,12 +206,20 @@ class _Episode:
 
 class AutopilotRecovery:
     """Recovery actions on ArduPilot (module docstring). ``steers_targets``: the controller
-    gives ArduPilot positions (else ``correct_targets`` does not apply). Runs on the caller's
-    clock (s)."""
+    gives ArduPilot positions (else ``correct_targets`` does not apply). ``vehicle``: the
+    aircraft, whose offline mixing table (if it has one) ``switch_mixer`` sends. Runs on the
+    caller's clock (s)."""
 
-    def __init__(self, config: AutopilotRecoveryConfig, *, steers_targets: bool) -> None:
+    def __init__(self, config: AutopilotRecoveryConfig, *, steers_targets: bool,
+                 vehicle: VehicleParams | None = None) -> None:
         self.config = config
         self.steers_targets = steers_targets
+        mixes = (config.switch_mixer and vehicle is not None
+                 and vehicle_table(vehicle) is not None)
+        self._servo_map = vehicle.servo_map if mixes and vehicle is not None else None
+        self._needed = config.params + ((MIX_PARAM, LOADED_PARAM) if mixes else ())
+        self._mix_failed: frozenset[int] = frozenset()   # the latest entry asked for
+        self._mix: _MixerRequest | None = None           # sent, not yet confirmed
         self.episode: _Episode | None = None     # the GPS receiver's
         self._original: dict[str, float] = {}   # parameter → value read at the start
         self._changed: set[str] = set()         # parameters set and not yet set back
@@ -208,7 +250,30 @@ class AutopilotRecovery:
                       and event.sensor == self.episode.sensor):
                     events += self._restore(t, event)
         commands += self._write_params(t, params, events)
+        commands += self._confirm_mixer(t, params, events)
         return commands, events
+
+    def mixer(self, t: float, entry: MixingEntry | None) -> list[Event]:
+        """Have ArduPilot's mixer fly ``entry`` (the motor guard's, module docstring; None: the
+        matrix as it is). The PARAM_SET goes out with the next :meth:`step`; the events of a
+        refusal now, the ``recovered`` one once FTC_MIX_LD shows the entry."""
+        if self._servo_map is None or entry is None or entry.failed == self._mix_failed:
+            return []
+        self._mix_failed = entry.failed
+        mask = failure_mask(entry.failed, self._servo_map)
+        motors = sorted(entry.failed)
+        missing = [n for n in (LOADED_PARAM, MIX_PARAM) if n not in self._original]
+        if missing:
+            return [self._event(t, "refused", MIXER, None, None, (
+                f"mixing entry for motors {motors} not sent: the autopilot never reported "
+                f"{missing[0]} ({self._reads.get(missing[0], 0)} PARAM_REQUEST_READs): no "
+                "ftc_mixer.lua answering, ArduPilot's own mixer flies on"),
+                f"MIX {_motor_list(motors)}: no script", fault="motor")]
+        self._writes = [w for w in self._writes if w.name != MIX_PARAM]   # the newer wins
+        self._writes.append(_ParamWrite(MIXER, MIX_PARAM, float(mask)))
+        self._changed.add(MIX_PARAM)
+        self._mix = _MixerRequest(entry, mask, t)
+        return []
 
     def target(self, position_ned: Sequence[float]) -> tuple[float, float, float]:
         """The position target for ArduPilot that puts the vehicle at ``position_ned`` (m)."""
@@ -239,8 +304,9 @@ class AutopilotRecovery:
         return None
 
     def undo(self) -> list[Command]:
-        """PARAM_SETs putting back every parameter still changed (the run is ending: no echo
-        is waited for)."""
+        """PARAM_SETs putting back every parameter still changed, to their values at the
+        start (the run loop re-sends each until ArduPilot echoes it:
+        ``companion/app/session.py`` ``_put_back``)."""
         return [ParamSet(name, self._original[name], True) for name in sorted(self._changed)]
 
     # --- inside ----------------------------------------------------------------------------
@@ -248,7 +314,7 @@ class AutopilotRecovery:
         """Ask for the actions' parameters and remember their values at the start."""
         out: list[Command] = []
         due = t - self._last_read_s >= self.config.retry_s
-        for name in self.config.params:
+        for name in self._needed:
             if name in params:
                 self._original.setdefault(name, params[name])
             elif due and self._reads.get(name, 0) < self.config.max_attempts:
@@ -375,9 +441,53 @@ class AutopilotRecovery:
         self._writes = pending
         return out
 
+    def _confirm_mixer(self, t: float, params: Mapping[str, float],
+                       events: list[Event]) -> list[Command]:
+        """Read FTC_MIX_LD every confirm_s once FTC_MIX is echoed: ``recovered`` when it shows
+        the mask, ``refused`` after confirm_timeout_s."""
+        request = self._mix
+        if request is None or any(w.name == MIX_PARAM for w in self._writes):
+            return []
+        if params.get(MIX_PARAM) != request.mask:   # its PARAM_SET was refused (no echo)
+            self._mix = None
+            return []
+        assert self._servo_map is not None
+        motors = sorted(request.entry.failed)
+        servos = [self._servo_map.channels[m - 1] for m in motors]
+        if params.get(LOADED_PARAM) == request.mask:
+            self._mix = None
+            entry = request.entry
+            events.append(self._event(t, "recovered", MIXER, None, None, (
+                f"ArduPilot's mixer on the table entry for failed motors {motors} (SERVO "
+                f"{servos}, class {entry.symmetry_class}, "
+                f"{'controllable' if entry.controllable else 'not controllable in every axis'}"
+                f"): PARAM_SET {MIX_PARAM}=0x{request.mask:02X}, {LOADED_PARAM} echoed it "
+                f"{t - request.since:.2f} s after the request"),
+                f"MIX {_motor_list(motors)} loaded", fault="motor",
+                mask=request.mask, motors=motors, servos=servos))
+            return []
+        if t - request.since > self.config.confirm_timeout_s:
+            self._mix = None
+            events.append(self._event(t, "refused", MIXER, None, None, (
+                f"{LOADED_PARAM} still {params.get(LOADED_PARAM)} "
+                f"{self.config.confirm_timeout_s:g} s after PARAM_SET {MIX_PARAM}="
+                f"0x{request.mask:02X}: the script did not load the entry for motors {motors}"),
+                f"MIX {_motor_list(motors)} not loaded", fault="motor",
+                mask=request.mask, motors=motors, servos=servos))
+            return []
+        if t - request.last_read_s < self.config.confirm_s:
+            return []
+        request.last_read_s = t
+        return [ParamRead(LOADED_PARAM)]
+
     @staticmethod
     def _event(t: float, kind: str, action: str, sensor: str | None, branch: str | None,
-               detail: str, notice: str) -> Event:
-        return Event(round(t, 4), kind, branch=branch, fault="hardware", sensor=sensor,
+               detail: str, notice: str, fault: str = "hardware", **extra) -> Event:
+        return Event(round(t, 4), kind, branch=branch, fault=fault, sensor=sensor,
                      detail=detail, extra={"action": action, "mechanism": MECHANISM[action],
-                                           "notice": notice})
+                                           "notice": notice, **extra})
+
+
+def _motor_list(motors: Sequence[int]) -> str:
+    """``off 1,8``: our failed motors for a notice."""
+    return "off " + ",".join(map(str, motors))

@@ -121,6 +121,23 @@ def _replay(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _ardupilot_script(args: argparse.Namespace) -> int:
+    from companion.control.ardupilot_mixer import vehicle_table, write_files
+    from companion.model.params import load_named_vehicle
+
+    vehicle = load_named_vehicle(args.vehicle)
+    table = vehicle_table(vehicle)
+    if table is None:
+        print(f"ftc ardupilot-script: --vehicle {args.vehicle}: no offline mixing table "
+              "(allowed: modulo_x8)", file=sys.stderr)
+        return EXIT_USAGE
+    script, parm = write_files(vehicle, table, args.out)
+    feasible = sum(e.feasible for e in table.entries.values())
+    print(f"ftc ardupilot-script: {script} ({feasible} feasible entries + nominal, "
+          f"{script.stat().st_size} bytes), {parm}")
+    return EXIT_OK
+
+
 def _bench_perception(args: argparse.Namespace) -> int:
     from lab import bench_perception
 
@@ -476,6 +493,18 @@ def build_parser() -> argparse.ArgumentParser:
                      help="the run's clock: the autopilot's time (default; right with ArduPilot "
                           "SITL's --speedup N), or the wall clock")
     run.set_defaults(handler=_run)
+
+    script = commands.add_parser(
+        "ardupilot-script", help="write the Lua mixer script and parameter file for ArduPilot",
+        description="Write DIR/scripts/ftc_mixer.lua (ArduPilot's dynamic motor matrix with the "
+                    "offline mixing table's feasible entries, generated from companion/control) "
+                    "and DIR/ftc_mixer.parm (FRAME_CLASS 17, SCR_ENABLE, SERVOn_FUNCTION). The "
+                    "script loads the entry the companion asks for with PARAM_SET FTC_MIX.")
+    script.add_argument("--vehicle", default="modulo_x8", choices=VEHICLES,
+                        help="vehicle config (only modulo_x8 has a mixing table)")
+    script.add_argument("--out", required=True, type=Path, metavar="DIR",
+                        help="directory to write scripts/ftc_mixer.lua and ftc_mixer.parm in")
+    script.set_defaults(handler=_ardupilot_script)
 
     check = commands.add_parser(
         "check", help="preflight check: does the autopilot give the companion what it needs?",

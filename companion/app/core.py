@@ -205,7 +205,7 @@ class Companion:
         # (else a pilot: command(perception, reference, t) → a setpoint; attitude_setpoints)
         self.autopilot_recovery = None if monitor else AutopilotRecovery(
             configs.recovery, steers_targets=controller is None
-            or not controller.attitude_setpoints)
+            or not controller.attitude_setpoints, vehicle=vehicle)
         self.phase = Phase.WAIT
         self.perception: Perception | None = None
         self.reception: ReceptionFaults | None = None
@@ -224,6 +224,7 @@ class Companion:
         self._missing = ["the autopilot's HEARTBEAT"]   # what WAIT waits for (waiting_for)
         self._arm_blocked: list[str] = []      # the stale inputs ARM waits for (waiting_for)
         self._gps1_seen = False
+        self._declination_asked: float | None = None   # when COMPASS_DEC was first asked for
         self._mag: MagSample | None = None
         self._sample_clock = 0.0               # latest sample time (the autopilot's clock)
         self._nav: tuple[float, np.ndarray] | None = None   # (received t, LOCAL_POSITION_NED)
@@ -269,6 +270,8 @@ class Companion:
             return result
         assert self.perception is not None
         self._force_software_faults(t)
+        # the DM flies on the motors the FDI still trusts (its estimates up to the last step)
+        self.perception.set_motor_effectiveness(self.motor_guard.fdi.effectiveness)
         result.outputs = self.perception.step(samples, t)
         for output in result.outputs:
             for event in output.events:
@@ -332,6 +335,8 @@ class Companion:
         """Motor FDI and its response (:class:`~companion.app.motor_guard.MotorGuard`): events;
         near the fault-tolerance limit, the policy's mode through the FALLBACK phase."""
         events, command = self.motor_guard.step(samples, t)
+        if self.autopilot_recovery is not None:   # the table entry into ArduPilot's mixer
+            events += self.autopilot_recovery.mixer(t, self.motor_guard.mixing)
         for event in events:
             self._record(result, event)
         if isinstance(command, SetMode) and not self.monitor and self.phase not in (
@@ -347,17 +352,23 @@ class Companion:
     def _start_perception(self, samples: Sequence[Sample], t: float,
                           result: StepResult) -> bool:
         """Start perception once the origin, a GPS1 fix, a compass sample and the autopilot's
-        COMPASS_DEC (asked for; after ``param_wait_s`` without an answer, the constructor's
-        declination) are known."""
+        COMPASS_DEC are known. COMPASS_DEC is asked for only once the origin is: ArduPilot
+        (COMPASS_AUTODEC 1, its default) sets it from its first GPS position — ArduCopter 4.7
+        SITL answers 0.0 at boot and 0.2234 rad (12.8°, its home's declination) seconds later;
+        read at boot, it left our heading 12.8° off ArduPilot's. After ``param_wait_s`` from
+        the first request without an answer, the constructor's declination is used."""
         self._mag = self._mag or next((s for s in samples if isinstance(s, MagSample)
                                        and s.instance == 0), None)
         gps = next((s for s in samples if isinstance(s, GpsSample) and s.instance == 0), None)
         declination = self._params.get("COMPASS_DEC")
-        if declination is None and t - self._phase_since < self.config.param_wait_s:
-            self._retry(result, t, "declination", ParamRead("COMPASS_DEC"))
-            self._missing = ["COMPASS_DEC (asked for)"]
-            return False
         origin = self._origin
+        if origin is not None and declination is None:
+            self._declination_asked = (t if self._declination_asked is None
+                                       else self._declination_asked)
+            if t - self._declination_asked < self.config.param_wait_s:
+                self._retry(result, t, "declination", ParamRead("COMPASS_DEC"))
+                self._missing = ["COMPASS_DEC (asked for once the EKF origin is set)"]
+                return False
         self._gps1_seen = self._gps1_seen or gps is not None
         self._missing = [what for what, missing in (
             ("the NED origin (GPS_GLOBAL_ORIGIN, the EKF origin)", origin is None),
@@ -484,9 +495,10 @@ class Companion:
 
     def _anchor(self, t: float) -> None:
         """The take-off point, where the vehicle was armed: ArduPilot's own estimate
-        (LOCAL_POSITION_NED, about the EKF origin — the origin of our NED frame) when one
-        arrived in the last NAV_FRESH_S, else the origin. A vehicle re-armed where it landed is
-        away from the EKF origin; its scenario's trajectory starts where it takes off."""
+        (LOCAL_POSITION_NED, about the EKF origin — the origin of our NED frame). The companion
+        arms only with a fresh one (:meth:`_stale_before_arming`); a vehicle armed by someone
+        else without one keeps the origin. A vehicle re-armed where it landed is away from the
+        EKF origin; its scenario's trajectory starts where it takes off."""
         nav = self._fresh_nav(t)
         if nav is not None:
             self.anchor_ned = nav.copy()
@@ -558,9 +570,15 @@ class Companion:
     def _stale_before_arming(self, t: float) -> list[str]:
         """Why the vehicle must not be armed yet: each stream the flight depends on that is
         past its freshness limit (the rangefinders excepted: on the ground they read below
-        their minimum range, so nothing of theirs is accepted until the climb)."""
-        return [f"not arming: {self._watchdog.describe(s, t)}"
-                for s in self._stale(t, excused=_CLIMB_EXCUSED)]
+        their minimum range, so nothing of theirs is accepted until the climb), and ArduPilot's
+        own position (LOCAL_POSITION_NED) when none is fresh: the trajectory is flown about
+        where the vehicle arms."""
+        stale = [f"not arming: {self._watchdog.describe(s, t)}"
+                 for s in self._stale(t, excused=_CLIMB_EXCUSED)]
+        if self._fresh_nav(t) is None:    # the take-off point (_anchor) would be unknown
+            stale.append(f"not arming: no LOCAL_POSITION_NED in the last {NAV_FRESH_S:g} s "
+                         "(ArduPilot's position: the take-off point)")
+        return stale
 
     def _stale(self, t: float, excused: Sequence[str]) -> list[str]:
         """The streams the flight depends on, less ``excused``, past their freshness limit at

@@ -18,6 +18,12 @@ What a step returns:
   is not commanding anything in monitor mode. The action ``report`` never commands.
 
 The decision is taken once: later detections add events but no second command.
+
+On a vehicle with an offline mixing table (the Modulo-X8's, :mod:`companion.control.mixing`)
+every detection also updates :attr:`MotorGuard.mixing`, the feasible table entry of the motors
+failed so far (kept when a later combination has none: the policy lands then); the core hands
+it to the recovery layer, which loads it into ArduPilot's mixer through the FTC script
+(:class:`~companion.app.autopilot_recovery.AutopilotRecovery`, ``[mixer]``).
 """
 
 from __future__ import annotations
@@ -25,6 +31,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import replace
 
+from companion.control.ardupilot_mixer import vehicle_table
+from companion.control.mixing import MixingEntry
 from companion.estimation.motor_fdi import MotorFdi
 from companion.estimation.motor_fdi_config import MotorFdiConfig
 from companion.estimation.motor_response import Response, ResponsePolicy
@@ -48,19 +56,23 @@ class MotorGuard:
             raise ValueError(f"{config.source}: [response] mode {mode!r} is not one of "
                              + ", ".join(COPTER_MODES))
         self.fdi = MotorFdi(vehicle, config)
-        self.policy = ResponsePolicy(vehicle, config.response, config.decision)
+        self.policy = ResponsePolicy(vehicle, config.response, config.decision,
+                                     vehicle_table(vehicle))
         self.response: Response | None = None     # the latest evaluation, None before any
         self.decided: Response | None = None      # the one that commanded, once
+        self.mixing: MixingEntry | None = None    # the table entry to fly with (None: nominal)
 
     def step(self, samples: Sequence[Sample], t: float) -> tuple[list[Event], Command | None]:
         """Feed ``samples`` (accepted by the link) at run time ``t`` (s); the new events and
         the response's command, if this step decided it."""
         detections = self.fdi.step(samples)
         events = [_on_run_clock(d.event(), t) for d in detections]
-        if not detections or self.decided is not None:
+        if not detections:
             return events, None
         self.response = response = self.policy.evaluate(self.fdi.effectiveness)
-        if response.action == "report":
+        if response.mixing is not None:
+            self.mixing = response.mixing
+        if response.action == "report" or self.decided is not None:
             return events, None
         self.decided = response
         events.append(Event(round(t, 4), "fallback", fault="motor",

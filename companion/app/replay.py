@@ -10,7 +10,8 @@ ArduPilot SITL logs do — else 0. Motor FDI (:class:`~companion.estimation.moto
 ``configs/fdi/motor.toml``) runs from the log's first sample on; it needs SERVO_OUTPUT_RAW
 (and ESC telemetry or an IMU), so a log without motor commands raises no motor event.
 Its events (kind ``motor_failure``) are stamped with the log time of the sample that
-completed them.
+completed them, and its effectiveness estimates weight the perception's dynamic model
+(:meth:`Perception.set_motor_effectiveness`), as in the companion's core.
 
 Before anything is written the log is checked (:func:`check_log`): a file that is mostly not
 MAVLink (as many stretches of other bytes as messages, or no message at all), fewer than
@@ -196,6 +197,7 @@ def replay(log: Path, out_dir: Path, vehicle_name: str) -> ReplayResult:
                 if perception is None:
                     continue
                 offset = t - autopilot_t
+            perception.set_motor_effectiveness(motor_fdi.effectiveness)
             for output in perception.step(samples, autopilot_t):
                 for event in output.events:
                     emit(_on_log_clock(event, offset))

@@ -123,9 +123,54 @@ def fly(session: FlightSession, parts: LoopParts) -> float:
         if parts.vehicle_faults is not None:
             parts.vehicle_faults.restore(session)
         if core.autopilot_recovery is not None:   # ArduPilot keeps PARAM_SETs in its EEPROM
-            for command in core.autopilot_recovery.undo():
-                session.link.send_command(command)
+            t = _put_back(session, parts, t)
     return t
+
+
+#: how long the end of a run waits (s, on the run clock and on the wall clock, whichever ends
+#: first: a lost autopilot's clock stands still) for ArduPilot to echo the parameters the
+#: recovery layer puts back, re-sending the ones not yet echoed every UNDO_RETRY_S
+UNDO_CONFIRM_S = 3.0
+UNDO_RETRY_S = 0.5
+
+
+def _put_back(session: FlightSession, parts: LoopParts, t: float) -> float:
+    """Put back every parameter the recovery layer still has changed
+    (:meth:`~companion.app.autopilot_recovery.AutopilotRecovery.undo`): PARAM_SET, re-sent
+    until its PARAM_VALUE echo shows the original value, for at most :data:`UNDO_CONFIRM_S`
+    (the loop's ``between`` keeps a lockstep vehicle stepping). Each one never echoed is a
+    ``refused`` event naming the parameter and the value ArduPilot was last seen to hold: it
+    keeps it in its EEPROM, the operator must set it. Returns the run time at the end."""
+    link = session.link
+    recovery = session.core.autopilot_recovery
+    assert recovery is not None
+    pending = {command.name: command for command in recovery.undo()}
+    wall_end, t_end, resend = time.monotonic() + UNDO_CONFIRM_S, t + UNDO_CONFIRM_S, -math.inf
+    while pending and link.closed is None and t < t_end and time.monotonic() < wall_end:
+        if t >= resend:
+            for command in pending.values():
+                link.send_command(command)
+            resend = t + UNDO_RETRY_S
+        parts.between()
+        t = parts.clock()
+        link.poll(t)
+        pending = {name: command for name, command in pending.items()
+                   if not _echoed(link.params.get(name), command.value)}
+    if pending and link.closed is not None:         # still try: a half-closed link may pass it
+        for command in pending.values():
+            link.send_command(command)
+    for name, command in pending.items():
+        seen = link.params.get(name)
+        session.record(Event(round(t, 4), "refused", detail=(
+            f"{name} not put back to {command.value:g}: no echo in {UNDO_CONFIRM_S:g} s "
+            f"(last seen {'never' if seen is None else f'{seen:g}'}); ArduPilot keeps it in "
+            "its EEPROM: set it by hand"), extra={"action": "put_back", "parameter": name}))
+    return t
+
+
+def _echoed(seen: float | None, value: float) -> bool:
+    """Whether a PARAM_VALUE ``seen`` shows ``value`` (float32 on the wire)."""
+    return seen is not None and math.isclose(seen, value, rel_tol=1e-6, abs_tol=1e-6)
 
 
 def simstate_truth(link: ArduPilotLink) -> Truth:

@@ -23,10 +23,12 @@ from companion.control.sta import AttitudeSta, SlidingAxis, StaPositionControlle
 from companion.control.state import AttitudeThrust, VehicleState
 from companion.control.super_twisting import SuperTwisting
 from companion.control.wind_feedforward import WindFeedForward
-from companion.control.wind_observer import ObserverGains, WindObserver
+from companion.control.wind_observer import ObserverGains, WindObserver, gains_for_sampling
 from companion.model.params import GRAVITY_M_S2, VehicleParams, config_dir
 from companion.model.pid import Pid, PidGains
 
+#: Where obs_sta's observer takes its known input U (companion/control/smooth_position.py).
+OBSERVER_INPUTS = ("commanded", "achieved", "measured")
 #: Names accepted by :func:`build_position_controller`.
 CONTROLLERS = ("obs_sta", "sta", "adaptive_sta", "pid")
 
@@ -73,7 +75,20 @@ class ObsStaConfig:
     k1: float
     k2: float
     boundary_layer: float
-    observer_input: str        # "commanded" (thesis) or "achieved" (beyond it)
+    observer_input: str        # "commanded" (thesis), "achieved" or "measured" (beyond it)
+
+
+@dataclass(frozen=True)
+class ObserverRule:
+    """An airframe's observer gains by :func:`~companion.control.wind_observer.gains_for_sampling`
+    instead of Table 4.2: the control period (s), the chattering allowed (m/s² peak to peak),
+    the boundary layer ε; used by ``ardupilot_ff``, and by ``obs_sta`` when its observer input
+    on this airframe is ``"measured"``."""
+
+    sample_period_s: float
+    chattering_m_s2: float
+    boundary_layer: float
+    obs_sta_input: str | None   # obs_sta's observer input on this airframe (None: [obs_sta]'s)
 
 
 @dataclass(frozen=True)
@@ -82,6 +97,7 @@ class ObserverConfig:
     deadband_n: float
     x: ObserverGains
     y: ObserverGains
+    airframes: dict[str, ObserverRule]   # vehicle name → its rule (Table 4.2 for the others)
 
 
 @dataclass(frozen=True)
@@ -152,7 +168,7 @@ def _read_sta(t: ConfigTable) -> StaConfig:
 
 def _read_obs_sta(t: ConfigTable) -> ObsStaConfig:
     config = ObsStaConfig(_positive(t, "kp", 100.0), _positive(t, "k1"), _positive(t, "k2"),
-                          _boundary_layer(t), t.string("observer_input", ("commanded", "achieved"),
+                          _boundary_layer(t), t.string("observer_input", OBSERVER_INPUTS,
                                                        default="commanded"))
     t.finish()
     return config
@@ -164,9 +180,24 @@ def _observer_gains(t: ConfigTable) -> ObserverGains:
     return gains
 
 
+def _observer_rule(t: ConfigTable) -> ObserverRule:
+    rule = ObserverRule(t.number("sample_period_s", 0.001, 1.0),
+                        _positive(t, "chattering_m_s2", 10.0), _boundary_layer(t),
+                        t.string("obs_sta_input", OBSERVER_INPUTS)
+                        if t.has("obs_sta_input") else None)
+    t.finish()
+    return rule
+
+
 def _read_observer(t: ConfigTable) -> ObserverConfig:
+    airframes = t.table("airframes", optional=True)
+    rules = {} if airframes is None else {
+        name: _observer_rule(airframes.section(name)) for name in list(airframes.keys())}
+    if airframes is not None:
+        airframes.finish()
     config = ObserverConfig(_boundary_layer(t), t.number("deadband_n", 0.0, 100.0),
-                            _observer_gains(t.section("x")), _observer_gains(t.section("y")))
+                            _observer_gains(t.section("x")), _observer_gains(t.section("y")),
+                            rules)
     t.finish()
     return config
 
@@ -255,14 +286,22 @@ def _sta_axis(gains: StaGains, boundary_layer: float) -> SlidingAxis:
     return SlidingAxis(gains.lam, SuperTwisting(gains.k1, gains.k2, boundary_layer))
 
 
-def build_wind_observer(vehicle: VehicleParams, config: ControlConfig) -> WindObserver:
+def build_wind_observer(vehicle: VehicleParams, config: ControlConfig,
+                        airframe_rule: bool = False) -> WindObserver:
+    """Eq 4.23 for ``vehicle``: Table 4.2's gains, or with ``airframe_rule`` the vehicle's
+    rule in ``[observer.airframes]`` when it has one (the same gains on x and y)."""
     o = config.observer
-    return WindObserver(vehicle.mass_kg, o.x, o.y, o.boundary_layer, o.deadband_n)
+    rule = o.airframes.get(vehicle.name) if airframe_rule else None
+    if rule is None:
+        return WindObserver(vehicle.mass_kg, o.x, o.y, o.boundary_layer, o.deadband_n)
+    gains = gains_for_sampling(rule.sample_period_s, rule.chattering_m_s2)
+    return WindObserver(vehicle.mass_kg, gains, gains, rule.boundary_layer, o.deadband_n)
 
 
 def build_wind_feedforward(vehicle: VehicleParams, config: ControlConfig) -> WindFeedForward:
-    """The ``ardupilot_ff`` position-target law, its feed-forward bounded by the tilt limit."""
-    return WindFeedForward(vehicle.mass_kg, build_wind_observer(vehicle, config),
+    """The ``ardupilot_ff`` position-target law, its feed-forward bounded by the tilt limit, its
+    observer by the vehicle's ``[observer.airframes]`` rule when it has one."""
+    return WindFeedForward(vehicle.mass_kg, build_wind_observer(vehicle, config, True),
                            config.ardupilot_ff.tau_s,
                            GRAVITY_M_S2 * math.tan(config.limits.max_tilt_rad))
 
@@ -289,9 +328,13 @@ def build_position_controller(name: str, vehicle: VehicleParams,
         def smooth() -> SmoothAxis:   # eq 4.24: exponents ⅔ and ⅓ (eq 4.16 with m = 2)
             return SmoothAxis(o.kp, SuperTwisting(o.k1, o.k2, o.boundary_layer, 2.0 / 3.0, 1.0 / 3.0))
 
-        return ObserverStaController(m, smooth(), smooth(), _sta_axis(sta.z, sta.boundary_layer),
-                                     build_wind_observer(vehicle, config),
-                                     achieved_input=o.observer_input == "achieved")
+        rule = config.observer.airframes.get(vehicle.name)
+        observer_input = o.observer_input if rule is None or rule.obs_sta_input is None \
+            else rule.obs_sta_input
+        return ObserverStaController(
+            m, smooth(), smooth(), _sta_axis(sta.z, sta.boundary_layer),
+            build_wind_observer(vehicle, config, airframe_rule=observer_input == "measured"),
+            observer_input=observer_input)
     if name == "adaptive_sta":
         a = config.adaptive_sta
         limits = build_setpoint_limits(vehicle, config)

@@ -30,7 +30,11 @@ from ArduCopter's climb (``wind_circle_5N`` with a 10 s ramp), "commanded" over-
 6.5 / 9.9 N for 3.5 / 3.5 N true and the circle is lost (control MSE y 95 m², estimate error
 2.2 N RMS); "achieved": 5.7 m², 0.32 N. It does not help when the commanded tilt is inside the
 limits but arrives late (ArduCopter's attitude loop): the 1–1.8 N estimate spikes at the
-corners of ``wind_rectangle`` stay (estimate error 0.51 → 0.50 N RMS).
+corners of ``wind_rectangle`` stay (estimate error 0.51 → 0.50 N RMS). With ``"measured"``
+(issue 18) ``U`` is the acceleration the *measured* lean gives at the thrust that holds the
+altitude (:func:`~companion.control.sta.hold_acceleration`, as ``ardupilot_ff``'s observer)
+minus ``V̇_d``: the autopilot's attitude lag then stays out of the estimate, so the observer
+sees only the wind and may be fast (the airframe rule of ``[observer.airframes]``).
 """
 
 from __future__ import annotations
@@ -74,18 +78,19 @@ class ObserverStaController:
     """Position controller ``obs_sta``: smooth XY law (:class:`SmoothAxis`) with the wind
     force of :class:`WindObserver` cancelled, STA altitude (eq 3.52–3.53), yaw from the
     reference. :attr:`wind_estimate_n` is the force (N, NED x/y) used at the last update.
-    ``achieved_input``: the observer's ``U`` from the limited set-point (module docstring)."""
+    ``observer_input``: where the observer's ``U`` comes from, ``"commanded"`` (thesis),
+    ``"achieved"`` (the limited set-point) or ``"measured"`` (the lean; module docstring)."""
 
     name = "obs_sta"
 
     def __init__(self, mass_kg: float, x: SmoothAxis, y: SmoothAxis, z: SlidingAxis,
-                 observer: WindObserver, achieved_input: bool = False) -> None:
+                 observer: WindObserver, observer_input: str = "commanded") -> None:
         self.mass_kg = mass_kg
         self.x = x
         self.y = y
         self.z = z
         self.observer = observer
-        self.achieved_input = achieved_input
+        self.observer_input = observer_input
         self._wind_n = (0.0, 0.0)
         self._pending: tuple[float, float, float, float, float] | None = None
 
@@ -124,8 +129,11 @@ class ObserverStaController:
         self._wind_n = fx, fy = self.observer.force_n
         a_x, s_x, u_x = self.x.update(p[0], v[0], pd[0], vd[0], ad[0], fx / m, dt)
         a_y, s_y, u_y = self.y.update(p[1], v[1], pd[1], vd[1], ad[1], fy / m, dt)
-        if self.achieved_input:     # V̇_d = a_T − U, kept for the limited set-point
+        if self.observer_input == "achieved":   # V̇_d = a_T − U, kept for the limited set-point
             self._pending = (s_x, s_y, a_x - u_x, a_y - u_y, dt)
+        elif self.observer_input == "measured":  # U = a_lean − V̇_d
+            lean_x, lean_y = hold_acceleration(state)
+            self.observer.update(s_x, s_y, lean_x - (a_x - u_x), lean_y - (a_y - u_y), dt)
         else:
             self.observer.update(s_x, s_y, u_x, u_y, dt)
         a_z = self.z.update(p[2], v[2], pd[2], vd[2], ad[2], dt)
@@ -136,7 +144,8 @@ class ObserverStaController:
 
     def limited(self, command: AttitudeThrust) -> None:
         """The set-point actually sent after the last :meth:`update` (rad, N); with
-        ``achieved_input`` it advances the observer with the acceleration it produces."""
+        ``observer_input = "achieved"`` it advances the observer with the acceleration it
+        produces."""
         if self._pending is None:
             return
         s_x, s_y, dv_x, dv_y, dt = self._pending

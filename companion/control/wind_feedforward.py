@@ -30,7 +30,18 @@ sends only that part,
 with ``A_i`` a model of what the velocity PI has integrated (its time constant ``τ`` ≈
 PSC_VELXY_P / PSC_VELXY_I). ``A_ff`` decays to 0 in steady wind (no standing offset) and leads
 ArduCopter's integrator after a change; it is bounded by ``g·tan(max_tilt)``.
-Measured against plain position targets in the issue 7 report.
+
+Checked again for issue 18 in ArduCopter 4.7's ``ModeGuided::posvelaccel_control_run``
+(``mode_guided.cpp``): the SET_POSITION_TARGET_LOCAL_NED acceleration goes to
+``input_pos_vel_accel_xy(pos, vel, accel, false)`` and nowhere else, so the analysis above
+holds; no other GUIDED input reaches the velocity PID's output directly. In a linear model of
+that cascade (path KPa = 2, KPv = 1 from PSC_JERK_XY 5 / WPNAV_ACCEL 2.5; PSC_POSXY_P 1;
+PSC_VELXY_P 2, I 1; a 0.1 s attitude lag) the high-pass of a 1 m/s² step that cancels the
+error best has ``τ = 2 s`` (PSC_VELXY_P / PSC_VELXY_I) and unit gain, and on real ArduCopter
+SITL τ = 0.5 / 1 / 2 / 4 s gave 0.103 / 0.077 / 0.047 / 0.073 m RMS after a 3 m/s gust
+against 0.128 m without the feed-forward (``scripts/ardupilot_wind_compare.py --paths hover
+--winds gust --ff-tau T``). What limits it is the observer's lag, hence the airframe rule of
+:mod:`~companion.control.wind_observer` (``[observer.airframes]``).
 """
 
 from __future__ import annotations
@@ -45,6 +56,20 @@ from companion.control.sta import hold_acceleration
 from companion.control.state import VehicleState, finite_inputs
 from companion.control.wind_observer import WindObserver
 from companion.model.filters import lowpass_gain
+
+
+def lean_acceleration(state: VehicleState, reference: Reference) -> tuple[float, float]:
+    """The observer's ``U`` (m/s², north, east): :func:`~companion.control.sta.hold_acceleration`
+    of the measured roll and pitch, turned into NED by the *target's* yaw. ArduCopter holds
+    the yaw it is sent, on its own heading; the voted yaw may carry a heading error of ours
+    that would rotate the lean and book part of the wind on the other axis. Measured on real
+    SITL (CMAC): the voted yaw sat ≈ 13° from SIMSTATE's (−0.22 to −0.25 rad against
+    −0.02 to 0.02), about the magnetic declination there, and in a 3 m/s gust from the east
+    the north estimate went to −1.25 N with the voted yaw, pushing the vehicle 0.085–0.107 m
+    north (tests/ardupilot/test_wind_ardupilot.py)."""
+    att = state.euler_rad.copy()
+    att[2] = reference.yaw_rad
+    return hold_acceleration(replace(state, euler_rad=att))
 
 
 class WindFeedForward:
@@ -72,10 +97,10 @@ class WindFeedForward:
         self.feedforward_m_s2 = (0.0, 0.0)
 
     def prime(self, state: VehicleState, reference: Reference) -> None:
-        """Start the observer at the force the current lean holds (at its equilibrium for the
-        current velocity) and the integrator model at the same value: nothing is fed forward
-        until the force changes."""
-        a_x, a_y = hold_acceleration(state)
+        """Start the observer at the force the current lean holds (:func:`lean_acceleration`;
+        at its equilibrium for the current velocity) and the integrator model at the same
+        value: nothing is fed forward until the force changes."""
+        a_x, a_y = lean_acceleration(state, reference)
         m = self.mass_kg
         v = state.velocity_ned.tolist()
         self.observer.reset((-m * a_x, -m * a_y), (v[0], v[1]))
@@ -89,7 +114,7 @@ class WindFeedForward:
         if finite_inputs(state, reference, dt) is None:
             return reference
         v = state.velocity_ned.tolist()
-        u_x, u_y = hold_acceleration(state)
+        u_x, u_y = lean_acceleration(state, reference)
         fx, fy = self.observer.update(v[0], v[1], u_x, u_y, dt)              # eq 4.23, s = V
         m, k = self.mass_kg, lowpass_gain(dt, self.tau_s)
         wanted = (-fx / m, -fy / m)

@@ -15,11 +15,26 @@ variables are advanced together from their previous values by explicit Euler exa
 and so on, all starting at 0 (or, for a hand-over in flight, at the equilibrium of a given
 force: :meth:`WindObserver.reset`). Estimates with ``|F̂| < deadband`` (0.05 N, §4.4) read as
 0. Forces are in N along NED x (north) and y (east).
+
+**Gains for an airframe** (beyond the thesis, issue 18). Eq 4.23 is Levant's second-order
+robust differentiator; for a disturbance whose second derivative is bounded by ``L``
+(|b̈| ≤ L, m/s⁴: the thesis's Lipschitz hypothesis on ḃ, §4.3) Levant (2003, Int. J. Control
+76:924) gives ``α0 = 2·L^⅓, α1 = 1.5·L^½, α2 = 1.1·L`` (:func:`levant_gains`; Table 4.2 sits
+near L ≈ 0.05–0.1). Two numbers follow from L, both measured by stepping eq 4.15
+(:func:`step_response`): the lag to a step Δb of the wind acceleration, which by the error
+system's homogeneity is ``T1·√(Δb/L)``, and the chattering that explicit Euler at the control
+period Δt leaves in the estimate, ``c·L·Δt²`` peak to peak (Levant 2003, Theorem 5: the
+accuracy of z1 is of order L·Δt²), ``c`` = :func:`unit_chattering`. The rule
+(:func:`gains_for_sampling`): the fastest observer whose sampled chattering stays within a
+given amplitude, ``L = chattering / (c·Δt²)``. Velocity noise adds to that chattering (of
+order L^⅓·ε^⅔, ε the noise amplitude) and is measured in flight.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import cache
 
 from companion.control.super_twisting import signed_power, switch
 
@@ -31,6 +46,54 @@ class ObserverGains:
     alpha0: float
     alpha1: float
     alpha2: float
+
+
+#: Levant's (2003) λ's of the second-order differentiator: α0, α1, α2 = λ·L^⅓, L^½, L
+LEVANT_LAMBDAS = (2.0, 1.5, 1.1)
+#: the lag of :func:`step_response` ends when |z1 − b| first comes within this fraction
+CAUGHT_FRACTION = 0.1
+
+
+def levant_gains(lipschitz_m_s4: float) -> ObserverGains:
+    """α0, α1, α2 for |b̈| ≤ ``lipschitz_m_s4`` (module docstring)."""
+    l0, l1, l2 = LEVANT_LAMBDAS
+    return ObserverGains(l0 * lipschitz_m_s4 ** (1.0 / 3.0), l1 * math.sqrt(lipschitz_m_s4),
+                         l2 * lipschitz_m_s4)
+
+
+def step_response(gains: ObserverGains, step_m_s2: float, dt: float,
+                  boundary_layer: float = 0.0, duration_s: float = 20.0) -> tuple[float, float]:
+    """Eq 4.23 stepped as eq 4.15 every ``dt`` s from rest (U = 0) when b steps to
+    ``step_m_s2``: (lag s until |z1 − b| ≤ :data:`CAUGHT_FRACTION`·step, ``inf`` if never;
+    peak-to-peak of z1 − b over the second half of ``duration_s``, m/s²)."""
+    d = _Differentiator(gains, boundary_layer)
+    s, lag = 0.0, math.inf
+    late: list[float] = []
+    n = int(round(duration_s / dt))
+    for k in range(1, n + 1):
+        s += step_m_s2 * dt                          # ṡ = b: the velocity the step drives
+        error = d.update(s, 0.0, dt) - step_m_s2
+        if lag == math.inf and abs(error) <= CAUGHT_FRACTION * abs(step_m_s2):
+            lag = k * dt
+        if k > n // 2:
+            late.append(error)
+    return lag, max(late) - min(late)
+
+
+@cache
+def unit_chattering() -> float:
+    """``c``: the peak-to-peak chattering of :func:`step_response` for ``levant_gains(1)``,
+    over L·Δt² (at Δt = 10 ms)."""
+    dt = 0.01
+    return step_response(levant_gains(1.0), 1.0, dt)[1] / dt ** 2
+
+
+def gains_for_sampling(dt: float, chattering_m_s2: float) -> ObserverGains:
+    """The rule of the module docstring: Levant gains for the largest L whose chattering at
+    the control period ``dt`` (s) is ``chattering_m_s2`` peak to peak (m/s²)."""
+    if dt <= 0.0 or chattering_m_s2 <= 0.0:
+        raise ValueError("control period and chattering must be positive")
+    return levant_gains(chattering_m_s2 / (unit_chattering() * dt ** 2))
 
 
 class _Differentiator:

@@ -14,7 +14,11 @@ filters of time constants ``velocity_tau_s`` and ``rate_tau_s``
 error, pure differences of noisy voted poses would be noise. A velocity given by the caller
 (e.g. the mean of the KF velocities) replaces the model's own. The motors' first-order lag
 (``VehicleParams.motor_time_constant_s``) is modelled as in the plant; the ground (NED z = 0)
-stops a descending model. :meth:`DynamicModel.reset` re-initialises it (DM-mismatch reset to
+stops a descending model. Each motor's effectiveness ``l_i`` ∈ [0, 1] (1 healthy, 0 failed:
+the motor FDI's estimates, :meth:`DynamicModel.set_effectiveness`) scales its thrust and
+reaction torque, ``F_i ← l_i·F_i`` (SPEC §6, eq 1.1 / 5.9), and its speed by ``√l_i`` (thrust ∝
+ω², as the plant's steady state): an autopilot that drives a dead motor to saturation must not
+make the model roll. :meth:`DynamicModel.reset` re-initialises it (DM-mismatch reset to
 mean(KF1, KF2), SPEC §7 step 4).
 """
 
@@ -58,8 +62,25 @@ class DynamicModel:
         self._pwm = [vehicle.rotor.pwm_min_us] * n if pwm_us is None else [float(p) for p in pwm_us]
         if len(self._pwm) != n:
             raise ValueError(f"{vehicle.name} has {n} motors, got {len(self._pwm)} PWM values")
+        self._effectiveness = (1.0,) * n
         self.rejected = 0
         self.reset(pose)
+
+    @property
+    def effectiveness(self) -> tuple[float, ...]:
+        """Per motor (the vehicle's order), the effectiveness l_i the model applies."""
+        return self._effectiveness
+
+    def set_effectiveness(self, effectiveness: Sequence[float]) -> None:
+        """Apply per-motor effectiveness ``l_i`` ∈ [0, 1] (1 healthy, 0 failed) from the next
+        prediction on. ValueError for a wrong count or a value outside [0, 1] (NaN included)."""
+        values = tuple(float(v) for v in effectiveness)
+        if len(values) != len(self._pwm):
+            raise ValueError(f"{self.vehicle.name} has {len(self._pwm)} motors, got "
+                             f"{len(values)} effectiveness values")
+        if not all(0.0 <= v <= 1.0 for v in values):
+            raise ValueError(f"motor effectiveness must be in [0, 1], got {values}")
+        self._effectiveness = values
 
     def reset(self, pose: Sequence[float], velocity_ned: Sequence[float] = _ZERO3,
               rates_body: Sequence[float] = _ZERO3) -> None:
@@ -126,17 +147,18 @@ class DynamicModel:
         self._rates = [w + k * (d - w) for w, d in zip(self._rates, _body_rates(q_last, q, dt))]
 
     def _wrench(self, pwm_us: Sequence[float], dt: float) -> tuple[tuple[float, float, float, float], float]:
-        """Rotor wrench [T, τx, τy, τz] and Ω_r of the lagged commands (clamped to the rotor's range)."""
+        """Rotor wrench [T, τx, τy, τz] and Ω_r of the lagged commands (clamped to the rotor's
+        range), each motor's outputs scaled by its effectiveness (eq 1.1)."""
         rotor = self.vehicle.rotor
         lo, hi = rotor.pwm_min_us, rotor.pwm_max_us
         gain = 1.0 if self._lag_tau == 0.0 else 1.0 - math.exp(-dt / self._lag_tau)
         thrusts, torques, speeds = [], [], []
-        for i, cmd in enumerate(pwm_us):
+        for i, (cmd, l_i) in enumerate(zip(pwm_us, self._effectiveness)):
             self._pwm[i] += gain * (min(hi, max(lo, cmd)) - self._pwm[i])
             f, tau, omega = rotor.outputs(self._pwm[i])
-            thrusts.append(f)
-            torques.append(tau)
-            speeds.append(omega)
+            thrusts.append(l_i * f)            # eq 1.1: F_i ← l_i·F_i
+            torques.append(l_i * tau)
+            speeds.append(math.sqrt(l_i) * omega)
         airframe = self.vehicle.airframe
         return airframe.wrench(thrusts, torques), airframe.residual_rotor_speed(speeds)
 

@@ -54,6 +54,7 @@ class ModelConfig:
     min_fit: float
     min_significance: float
     divergence_us: float
+    baseline_time_constant_s: float
     min_throttle: float
     airborne_settle_s: float
     max_gap_s: float
@@ -128,6 +129,7 @@ def _model(t: ConfigTable) -> ModelConfig:
         min_fit=t.number("min_fit", 0.0, 1.0, lo_open=True),
         min_significance=t.number("min_significance", 0.0, 1000.0),
         divergence_us=t.number("divergence_us", 0.0, 1000.0),
+        baseline_time_constant_s=t.number("baseline_time_constant_s", 0.0, 60.0),
         min_throttle=t.number("min_throttle", 0.0, 1.0, lo_open=True, hi_open=True),
         airborne_settle_s=t.number("airborne_settle_s", 0.0, 60.0),
         max_gap_s=t.number("max_gap_s", 0.0, 10.0, lo_open=True),

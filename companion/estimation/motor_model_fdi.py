@@ -22,13 +22,20 @@ or carries nothing (real ArduPilot SITL, many real ESCs). From SERVO_OUTPUT_RAW 
   ``δ_j > 0``.
 
 The candidate counts only when ``ρ_j ≥ min_fit``, ``√(rᵀWr) ≥ min_significance`` and the
-command-divergence signature holds: its PWM is above the median command and the PWM of the
-motor opposite it (the most anti-parallel torque column: on the X8 the other level of the
-diagonal arm) below it, each by ``divergence_us``. Its estimate ``l̂_j·(1 − δ_j)`` then goes to
-the :class:`~companion.estimation.motor_fault.MotorClassifier`; every other motor is cleared.
+command-divergence signature holds on the commands' change since the baseline,
+``d = PWM − PWM_base``: ``d_j`` is above the median of ``d`` and ``d`` of the motor opposite it
+(the most anti-parallel torque column: on the X8 the other level of the diagonal arm) below
+it, each by ``divergence_us``. The baseline ``PWM_base`` is the commands low-passed (time
+constant ``baseline_time_constant_s``) while the residual is not significant, i.e. the
+commands under which the model explained the motion, frozen while it does not; it is taken
+anew after each identified failure. A change, not a level: after a failure the autopilot's
+mixer keeps driving some healthy motors far above the median, and the next motor to fail
+may stay at the median (real ArduPilot SITL, ``configs/fdi/motor.toml``), so a level test
+both names healthy motors and misses the next failure. Its estimate ``l̂_j·(1 − δ_j)`` then goes to the
+:class:`~companion.estimation.motor_fault.MotorClassifier`; every other motor is cleared.
 Nothing is judged until the mean throttle has stayed ≥ ``min_throttle`` for
-``airborne_settle_s`` (take-off, ground contact), and an IMU gap longer than ``max_gap_s``
-restarts the filters.
+``airborne_settle_s`` (take-off, ground contact) and a baseline exists, and an IMU gap longer
+than ``max_gap_s`` restarts the filters.
 """
 
 from __future__ import annotations
@@ -74,6 +81,8 @@ class ModelDetector:
         self._t: float | None = None
         # k's filter starts at each flight's first airborne ratio, then follows slowly
         self._scale = LowPass(config.thrust_scale_time_constant_s)
+        # PWM_base (µs): the commands while the residual is not significant
+        self._baseline = LowPass(config.baseline_time_constant_s)
         self._reset_filters()
 
     def _reset_filters(self) -> None:
@@ -91,6 +100,7 @@ class ModelDetector:
         if throttle < self._config.min_throttle:
             self._airborne_since = None
             self._scale = LowPass(self._config.thrust_scale_time_constant_s)  # relearn k
+            self._baseline = LowPass(self._config.baseline_time_constant_s)
         elif self._airborne_since is None:
             self._airborne_since = sample.t
 
@@ -117,9 +127,14 @@ class ModelDetector:
         event = self._judge(sample.t, k * columns)
         if event is not None:
             self._reset_filters()   # the filtered residual was made with the old l̂
-        elif self.candidate is None and command[0] > 0.0:
+            # re-baseline: the mixer's new command pattern for the remaining motors
+            self._baseline = LowPass(c.baseline_time_constant_s)
+            return event
+        if self.candidate is None and command[0] > 0.0:
             self._learn_scale(sample.t, measured[0] / command[0])
-        return event
+        if not self._significant():
+            self._baseline.update(sample.t, self._pwm)
+        return None
 
     def _learn_scale(self, t: float, ratio: float) -> None:
         """Follow k towards measured/commanded thrust, clamped to ``thrust_scale_range``."""
@@ -138,6 +153,11 @@ class ModelDetector:
         torque = self._inertia * omega_dot + np.cross(omega, self._inertia * omega)
         return np.concatenate(([-self._mass * sample.accel[2]], torque))
 
+    def _significant(self) -> bool:
+        """Whether the residual is significant: √(rᵀWr) ≥ ``min_significance``."""
+        r = self.residual
+        return bool(np.sqrt(r @ (self._weights * r)) >= self._config.min_significance)
+
     def _judge(self, t: float, columns: np.ndarray) -> MotorFaultEvent | None:
         c = self._config
         r, w = self.residual, self._weights
@@ -146,7 +166,7 @@ class ModelDetector:
         norms = np.einsum("ij,i,ij->j", columns, w, columns)   # a_jᵀWa_j
         usable = (norms > 0.0) & (projections > 0.0)
         self.candidate = None
-        if np.sqrt(energy) >= c.min_significance and usable.any():
+        if self._significant() and usable.any():
             fit = np.where(usable, projections**2 / np.where(usable, norms, 1.0) / energy, 0.0)
             j = int(np.argmax(fit))
             estimate = self.classifier.effectiveness[j] * (1.0 - projections[j] / norms[j])
@@ -159,12 +179,16 @@ class ModelDetector:
         return None
 
     def _diverges(self, j: int) -> bool:
-        """The command-divergence signature of motor ``j`` (see the module docstring)."""
+        """The command-divergence signature of motor ``j`` on the commands' change since the
+        baseline (see the module docstring); False before a baseline exists."""
         assert self._pwm is not None
-        median = float(np.median(self._pwm))
+        if self._baseline.value is None:
+            return False
+        change = self._pwm - self._baseline.value
+        median = float(np.median(change))
         margin = self._config.divergence_us
-        return (self._pwm[j] - median >= margin
-                and median - self._pwm[self._opposite[j]] >= margin)
+        return (change[j] - median >= margin
+                and median - change[self._opposite[j]] >= margin)
 
     def _clear_all(self, except_motor: int | None = None) -> None:
         for i in range(len(self._thrust)):

@@ -12,6 +12,17 @@ near its limit when either
   ``0 ≤ f ≤ f_max`` (eq 3.77–3.79, L = diag(l̂)), divided by the weight — an LP (scipy).
 
 Otherwise the response is ``report``: the events are the whole answer.
+
+With the vehicle's offline mixing table (:class:`~companion.control.mixing.MixingTable`, the
+X8's; thesis §5.1.2) the response also names the table entry of the motors that have failed
+completely (:attr:`Response.mixing`), for ArduPilot's mixer to fly with
+(:mod:`companion.control.ardupilot_mixer`) — whatever the action, so that a vehicle told to
+land lands on the reconfigured matrix. A combination the table marks infeasible is near the
+limit too (the thesis's "no solution": the hover wrench cannot be reached within the motor
+limits). Partially failed motors (effectiveness above the failed level) stay in the matrix
+as they are: the entry is the complete failures' (README "Octorotor FTC on ArduPilot": on
+ArduPilot SITL a SERVO5 at 50 % held 0.186 m on the nominal matrix, 0.183 m with the entry
+that turns it off — the same, and the nominal keeps the motor's remaining thrust).
 """
 
 from __future__ import annotations
@@ -22,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linprog
 
+from companion.control.mixing import MixingEntry, MixingTable
 from companion.estimation.motor_fdi_config import DecisionConfig, ResponseConfig
 from companion.model.params import VehicleParams
 
@@ -29,20 +41,27 @@ from companion.model.params import VehicleParams
 @dataclass(frozen=True)
 class Response:
     """``action`` ∈ report, land, mode; ``mode`` the flight mode to switch to (None for
-    report); ``reason`` in words; the failed motors (1-based) and the thrust margin it saw."""
+    report); ``reason`` in words; the failed motors (1-based) and the thrust margin it saw;
+    ``mixing`` the feasible table entry of the failed motors (None: no table, no failed
+    motor, or no feasible entry)."""
 
     action: str
     mode: str | None
     reason: str
     failed_motors: tuple[int, ...]
     thrust_margin: float
+    mixing: MixingEntry | None = None
 
 
 class ResponsePolicy:
-    """The configured response to the motors' estimated effectiveness on ``vehicle``."""
+    """The configured response to the motors' estimated effectiveness on ``vehicle``;
+    ``table``: its offline mixing table (module docstring), or None."""
 
     def __init__(self, vehicle: VehicleParams, config: ResponseConfig,
-                 decision: DecisionConfig) -> None:
+                 decision: DecisionConfig, table: MixingTable | None = None) -> None:
+        if table is not None and table.vehicle != vehicle.name:
+            raise ValueError(f"mixing table of {table.vehicle!r} given for {vehicle.name!r}")
+        self._table = table
         self._config = config
         self._failed_level = decision.failed_max_effectiveness
         self._b = vehicle.effectiveness_matrix()
@@ -73,6 +92,17 @@ class ResponsePolicy:
             reasons.append(f"{len(failed)} motors failed (limit {c.max_failed_motors})")
         if margin < c.min_thrust_margin:
             reasons.append(f"thrust margin {margin:.2f} < {c.min_thrust_margin}")
+        mixing = None
+        if self._table is not None and failed:
+            try:
+                entry = self._table.lookup(frozenset(failed))
+            except KeyError:
+                entry = None          # more failures than the table covers: the limit above
+            if entry is not None and entry.feasible:
+                mixing = entry
+            elif entry is not None:
+                reasons.append(f"no feasible mixing entry for motors {list(failed)}")
         if not reasons:
-            return Response("report", None, "within the fault-tolerance limit", failed, margin)
-        return Response(c.action, c.mode, "; ".join(reasons), failed, margin)
+            return Response("report", None, "within the fault-tolerance limit", failed, margin,
+                            mixing)
+        return Response(c.action, c.mode, "; ".join(reasons), failed, margin, mixing)

@@ -5,7 +5,9 @@ Data flow per call of :meth:`Perception.step` (samples from the link, SI, NED/FR
 
 * each sensor sample goes to the branch that uses it: IMU1, GPS1, MAG1, LIDAR1 → B1 = KF1;
   IMU2, GPS2, MAG2, LIDAR2 → B2 = KF2 (a hardware recovery Sol1 re-routes one sensor kind
-  of the faulty branch to its twin); motor PWM goes to the dynamic model (B3 = DM);
+  of the faulty branch to its twin); motor PWM goes to the dynamic model (B3 = DM), whose
+  motors are weighted by the motor FDI's effectiveness estimates
+  (:meth:`Perception.set_motor_effectiveness`, given by the caller that owns the FDI);
 * at ``cycle_hz`` (default 50 Hz) a perception cycle runs: the DM predicts one step from the
   *previous voted* pose (which is why a fault pulls the DM along until it is detected), the
   voter votes B1, B2, DM, the detector gets the agreements and the redundant-sensor residuals
@@ -146,6 +148,13 @@ class Perception:
         instance = self.filters[branch_of(kf)]
         instance.force_covariance(term, value)
         return instance
+
+    def set_motor_effectiveness(self, effectiveness: Sequence[float]) -> None:
+        """The motor FDI's per-motor effectiveness l_i ∈ [0, 1] (1 healthy, 0 failed; the
+        vehicle's motor order, :attr:`MotorFdi.effectiveness`): the DM's motors produce
+        ``l_i`` of their thrust and torque from the next cycle on (eq 1.1). ValueError for a
+        wrong count or a value outside [0, 1]."""
+        self.dm.set_effectiveness(effectiveness)
 
     def step(self, samples: Sequence[Sample], t: float) -> list[PerceptionOutput]:
         """Take ``samples`` (in arrival order) and run the cycles due up to ``t`` (s)."""

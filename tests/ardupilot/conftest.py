@@ -5,7 +5,8 @@ it when ``../shared/ardupilot/bin/arducopter`` is beside the project).
 
 * :class:`ArduCopter` starts the binary from a temporary directory with ``-w -I N`` and the
   defaults ``default_params/copter.parm`` + ``configs/ardupilot/ftc_sensors.parm`` (octa-quad:
-  + ``copter-octaquad.parm``, FRAME_CLASS 4 / FRAME_TYPE 1, ``--model octa-quad``), waits for
+  + ``copter-octaquad.parm``, FRAME_CLASS 4 / FRAME_TYPE 1, ``--model octa-quad``; ``scripts``:
+  a directory of Lua scripts copied to its ``./scripts``), waits for
   its TCP port and kills its process group at the end whatever happened. ``N`` is distinct per
   process and per xdist worker (ports 5760 + 10·N, SERIAL1 5762 + 10·N) and skips instances
   whose ports are taken (other engineers' ``-I0``).
@@ -114,10 +115,14 @@ class ArduCopter:
     """One ``arducopter`` process (module docstring)."""
 
     def __init__(self, model: str = "quad", speedup: float = 1.0,
-                 extra_defaults: tuple[Path, ...] = ()) -> None:
+                 extra_defaults: tuple[Path, ...] = (),
+                 before_boot: Callable[[int], None] | None = None,
+                 scripts: Path | None = None) -> None:
         assert HAVE_BINARY and SHARED is not None
         self.model, self.speedup = model, speedup
         self.instance = _next_instance()
+        if before_boot is not None:            # e.g. the JSON physics backend of instance N
+            before_boot(self.instance)
         self.port = 5760 + 10 * self.instance
         self.url = f"tcp:127.0.0.1:{self.port}"
         self.serial1_url = f"tcp:127.0.0.1:{self.port + 2}"
@@ -129,6 +134,8 @@ class ArduCopter:
             octa.write_text("FRAME_CLASS 4\nFRAME_TYPE 1\n")
             defaults += [SHARED / "default_params" / "copter-octaquad.parm", octa]
         defaults += list(extra_defaults)
+        if scripts is not None:            # Lua scripts run from ./scripts (SCR_ENABLE 1)
+            shutil.copytree(scripts, self.workdir / "scripts")
         self.started = time.monotonic()
         self.proc = subprocess.Popen(
             [str(BINARY), "--model", model, "--speedup", f"{speedup:g}", "-w",
@@ -333,6 +340,43 @@ class Mission:
         return thread
 
 
+#: SIM_WIND_T 1 = "no limit": ArduPilot SITL's default (0, "sqrt") scales SIM_WIND_SPD by
+#: sqrt(altitude / SIM_WIND_T_ALT) below SIM_WIND_T_ALT (60 m), so "5 m/s" blows 1.1 m/s at 3 m
+#: (SITL_State.cpp ``_simulator_servos``, WIND_TYPE_SQRT). The wind tests set it to 1.
+WIND_NO_LIMIT = 1.0
+
+
+def wind_ramp(t0_s: float, t1_s: float, speed0: float, speed1: float,
+              step_s: float = 0.25) -> list[tuple[float, str, float]]:
+    """A ramp of SIM_WIND_SPD from ``speed0`` at ``t0_s`` to ``speed1`` at ``t1_s`` (m/s,
+    seconds into a phase) as steps ``step_s`` apart, for :func:`param_schedule`. SITL low-passes
+    each change itself (``wind_speed_active = 0.95·active + 0.05·SIM_WIND_SPD`` per physics
+    step, a time constant of ≈ 20 physics steps), so a ramp is made of steps."""
+    n = max(1, math.ceil((t1_s - t0_s) / step_s))
+    return [(t0_s + (t1_s - t0_s) * k / n, "SIM_WIND_SPD", speed0 + (speed1 - speed0) * k / n)
+            for k in range(n + 1)]
+
+
+def param_schedule(mission: Mission, phase: str,
+                   steps: list[tuple[float, str, float]]) -> threading.Thread:
+    """Set parameters in flight, ``steps`` = (seconds into ``phase``, name, value) in time
+    order, from one thread (SimParams.set each: the autopilot applies it before it echoes);
+    SIM_WIND_SPD / SIM_WIND_DIR / SIM_WIND_TURB steps and ramps (:func:`wind_ramp`). The echo
+    times are in ``mission.sim.echoes``."""
+    def go() -> None:
+        for delay_s, name, value in steps:
+            done = threading.Event()
+            mission.at_phase(phase, delay_s, done.set)
+            done.wait(120.0)
+            try:
+                mission.sim.set(name, value, timeout_s=3.0)
+            except (TimeoutError, OSError):
+                return
+    thread = threading.Thread(target=go, daemon=True)
+    thread.start()
+    return thread
+
+
 def land_and_disarm(sim: SimParams, timeout_s: float = 40.0) -> bool:
     """Bring the vehicle down (LAND) and wait for it to disarm."""
     if sim.armed():
@@ -364,16 +408,18 @@ def _killed_at_the_end() -> Iterator[list[ArduCopter]]:
 FAULT_FREE = {"SIM_GPS1_GLTCH_X": 0.0, "SIM_GPS1_GLTCH_Y": 0.0, "SIM_GPS2_GLTCH_X": 0.0,
               "SIM_GPS2_GLTCH_Y": 0.0, "SIM_GYR_FAIL_MSK": 0.0, "SIM_ENGINE_FAIL": 0.0,
               "SIM_ENGINE_MUL": 1.0, "SIM_WIND_SPD": 0.0, "SIM_WIND_TURB": 0.0,
-              "GPS_AUTO_SWITCH": 1.0, "GPS_PRIMARY": 0.0, "INS_USE": 1.0, "INS_USE2": 1.0}
+              "SIM_WIND_DIR": 180.0, "SIM_WIND_T": 0.0,
+              "GPS_AUTO_SWITCH": 1.0, "GPS_PRIMARY": 0.0, "INS_USE": 1.0, "INS_USE2": 1.0,
+              "FTC_MIX": 0.0}
 
 
-def _on_the_ground(holder: list[ArduCopter], model: str,
+def _on_the_ground(holder: list[ArduCopter], model: str, **launch,
                    ) -> Iterator[tuple[ArduCopter, SimParams]]:
-    """The holder's vehicle (started or restarted if dead) on the ground, disarmed, with a
-    SERIAL1 connection; afterwards every fault in FAULT_FREE that a test set is cleared and the
-    vehicle landed."""
+    """The holder's vehicle (started with ``launch``, :class:`ArduCopter`'s keywords, or
+    restarted if dead) on the ground, disarmed, with a SERIAL1 connection; afterwards every
+    fault in FAULT_FREE that a test set is cleared and the vehicle landed."""
     if not holder or not holder[-1].alive:
-        holder.append(ArduCopter(model, speedup=SPEEDUP))
+        holder.append(ArduCopter(model, speedup=SPEEDUP, **launch))
     copter = holder[-1]
     sim = SimParams(copter.serial1_url, lambda: copter.alive)
     try:

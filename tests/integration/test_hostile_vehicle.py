@@ -117,8 +117,9 @@ ARM = f"command {mavlink.MAV_CMD_COMPONENT_ARM_DISARM}"
 
 
 def fly(tmp_path: Path, tamper: Tamper, *, duration: float = 6.0,
-        reset_at_tau: float = float("inf"), takeoff_timeout_s: float | None = None):
-    """One hostile flight: (RunResult, the link)."""
+        reset_at_tau: float = float("inf"), takeoff_timeout_s: float | None = None,
+        watch: Callable[[Any], None] | None = None):
+    """One hostile flight: (RunResult, the link); ``watch(session)`` after every tick."""
     path = tmp_path / "hostile.toml"
     path.write_text(SCENARIO.format(duration=duration))
 
@@ -131,6 +132,8 @@ def fly(tmp_path: Path, tamper: Tamper, *, duration: float = 6.0,
 
     def observer(session, _world) -> None:
         Link.t0 = session.core.t0
+        if watch is not None:
+            watch(session)
 
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(scenario_run, "LockstepLink", Link)
@@ -153,15 +156,20 @@ def assert_ended(result, outcome: str) -> None:
     assert any(c["check"] == "outcome landed" and not c["passed"] for c in result.checks)
 
 
-def test_a_stale_imu_on_the_ground_keeps_the_vehicle_disarmed(tmp_path: Path) -> None:
-    # Pass: SCALED_IMU2 never arrives; the companion reaches ARM but never sends an arm
-    # command; the run fails its "mission started" check, whose detail names imu2.
-    result, link = fly(tmp_path, lambda tau, msg: None if msg.get_type() == "SCALED_IMU2"
-                       else msg, takeoff_timeout_s=12.0)
+@pytest.mark.parametrize(("dropped", "named"), [("SCALED_IMU2", "imu2"),
+                                              ("LOCAL_POSITION_NED", "LOCAL_POSITION_NED")])
+def test_a_missing_input_on_the_ground_keeps_the_vehicle_disarmed(tmp_path: Path, dropped: str,
+                                                                  named: str) -> None:
+    # Pass: ``dropped`` never arrives (every other message does); the companion reaches ARM but
+    # never sends an arm command; the run fails its "mission started" check, whose detail
+    # names ``named``. (Without LOCAL_POSITION_NED the take-off point is unknown: the companion
+    # used to arm and fly the trajectory about the EKF origin.)
+    result, link = fly(tmp_path, lambda tau, msg: None if msg.get_type() == dropped else msg,
+                       takeoff_timeout_s=12.0)
     assert ARM not in [kind for _, kind in sent(link)]
     assert not result.passed and result.summary["mission_start_s"] is None
     (started,) = [c for c in result.checks if c["check"] == "mission started"]
-    assert not started["passed"] and "imu2" in started["detail"], started
+    assert not started["passed"] and named in started["detail"], started
 
 
 # ----------------------------------------------------------------------------- flying blind
@@ -282,6 +290,33 @@ def test_an_origin_out_of_range_is_refused_and_the_companion_never_arms(tmp_path
     (started,) = [c for c in result.checks if c["check"] == "mission started"]
     assert "latitude 214°" in started["detail"] and "NED origin" in started["detail"], started
     assert not result.passed
+
+
+def test_compass_declination_is_read_once_ardupilot_has_set_it(tmp_path) -> None:
+    # ArduPilot (COMPASS_AUTODEC 1) answers COMPASS_DEC 0.0 until its first GPS position, then
+    # the declination where it is, and sets its EKF origin after that (real ArduCopter 4.7
+    # SITL: 0.0 at boot, 0.2234 rad 5 s later, EKF origin at 9.5 s). The vehicle here does the
+    # same on the link's clock: COMPASS_DEC 0.0 before 1 s, its own 0.3 rad after; no
+    # GPS_GLOBAL_ORIGIN before 2 s. Pass: the perception starts with 0.3 rad (asked at boot, it
+    # took 0.0: a heading off by the whole declination), and the flight lands.
+    declination, clock = {}, {"t": 0.0}
+
+    def tamper(tau, msg):
+        kind, now = msg.get_type(), clock["t"]
+        if kind == "GPS_GLOBAL_ORIGIN" and now < 2.0:
+            return None
+        if kind == "PARAM_VALUE" and msg.param_id.rstrip("\x00") == "COMPASS_DEC":
+            return changed(msg, param_value=0.3 if now >= 1.0 else 0.0)
+        return msg
+
+    def watch(session) -> None:
+        clock["t"] = session.t                       # the run clock of the latest tick
+        if session.core.perception is not None and not declination:
+            declination["rad"] = session.core.perception.declination_rad
+
+    result, link = fly(tmp_path, tamper, watch=watch)
+    assert declination["rad"] == pytest.approx(0.3, abs=1e-6), declination
+    assert result.summary["outcome"] == "landed"
 
 
 # ----------------------------------------------------------------------------- taken away

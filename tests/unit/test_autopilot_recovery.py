@@ -13,9 +13,11 @@ import pytest
 from companion.app.autopilot_recovery import (AutopilotRecovery, AutopilotRecoveryConfig,
                                               load_named_recovery_config, load_recovery_config)
 from companion.config import ConfigError
+from companion.control.mixing import MixingTable
 from companion.estimation.perception import PerceptionOutput
 from companion.events import Event
 from companion.link.commands import ParamRead, ParamSet
+from companion.model.params import load_named_vehicle
 from companion.samples import NavSample
 
 KNOWN = {"GPS_AUTO_SWITCH": 1.0, "GPS_PRIMARY": 0.0, "INS_USE": 1.0, "INS_USE2": 1.0,
@@ -164,6 +166,10 @@ def test_default_config_and_bad_keys(tmp_path: Path) -> None:
     bad.write_text(text.replace('correct_targets = "when_not_switched"', 'correct_targets = true'))
     with pytest.raises(ConfigError, match="correct_targets"):
         load_recovery_config(bad)
+    assert config.switch_mixer and (config.confirm_s, config.confirm_timeout_s) == (0.2, 3.0)
+    bad.write_text(text.replace("confirm_timeout_s = 3.0", "confirm_timeout_s = 0.0"))
+    with pytest.raises(ConfigError, match=r"bad.toml.*mixer.confirm_timeout_s.*0.1"):
+        load_recovery_config(bad)
 
 
 def test_default_switches_and_does_not_correct() -> None:
@@ -214,3 +220,121 @@ def test_rangefinder_fault_acts_only_when_ekf3_uses_it() -> None:
     assert commands == [ParamSet("EK3_SRC1_POSZ", 1.0, True)]
     assert [(e.kind, e.extra["action"]) for e in events] == [("recovered", "height_source")]
     assert lidar.undo() == [ParamSet("EK3_SRC1_POSZ", 2.0, True)]
+
+
+# --- the mixer (ftc_mixer.lua's FTC_MIX / FTC_MIX_LD) ------------------------------------------
+
+X8 = load_named_vehicle("modulo_x8")
+TABLE = MixingTable.load()
+SCRIPT = {**KNOWN, "FTC_MIX": 0.0, "FTC_MIX_LD": 0.0}   # an autopilot running the script
+
+
+def _mixer_run(params: dict, entries, until_s: float = 4.0, loads_after_s: float | None = 0.05,
+               config: AutopilotRecoveryConfig = AutopilotRecoveryConfig()):
+    """Step a recovery for the X8 at 50 Hz; ``entries`` = {t: entry} handed to ``mixer``. The
+    fake autopilot echoes each PARAM_SET at once and — if ``loads_after_s`` is not None — its
+    script sets FTC_MIX_LD that long after FTC_MIX changed; FTC_MIX_LD is only *reported* when
+    read (ParamRead), as ArduPilot does. (commands with their times, events)."""
+    recovery = AutopilotRecovery(config, steers_targets=True, vehicle=X8)
+    reported = dict(params)
+    script_loaded, changed_at = params.get("FTC_MIX_LD"), None
+    sent, events = [], []
+    for k in range(round(until_s / 0.02) + 1):
+        t = k * 0.02
+        for at, entry in entries.items():
+            if abs(t - at) < 1e-9:
+                events += recovery.mixer(t, entry)
+        if changed_at is not None and loads_after_s is not None and t >= changed_at + loads_after_s:
+            script_loaded = reported["FTC_MIX"]
+        commands, new = recovery.step(t, [], [], reported)
+        events += new
+        for c in commands:
+            sent.append((t, c))
+            if isinstance(c, ParamSet) and c.name in reported:
+                reported[c.name] = c.value
+                if c.name == "FTC_MIX":
+                    changed_at = t
+            elif isinstance(c, ParamRead) and c.name == "FTC_MIX_LD" and script_loaded is not None:
+                reported["FTC_MIX_LD"] = script_loaded
+    return recovery, sent, events
+
+
+def test_a_motor_entry_is_sent_to_the_script_and_confirmed_by_its_echo() -> None:
+    """Our motor 8 (SERVO5), then 8 and 1 (SERVO5 + SERVO1). Pass: PARAM_SET FTC_MIX=0x10, then
+    FTC_MIX_LD read every confirm_s until it shows 0x10 → one ``recovered`` event (fault motor,
+    action switch_mixer, motors [8], SERVO [5], mask 16), not before the script loaded it;
+    then 0x11 the same way; the undo puts FTC_MIX back to the 0 read at the start."""
+    recovery, sent, events = _mixer_run(SCRIPT, {1.0: TABLE.lookup(frozenset({8})),
+                                                 2.0: TABLE.lookup(frozenset({1, 8}))})
+    sets = [(t, c) for t, c in sent if isinstance(c, ParamSet)]
+    assert [c for _, c in sets] == [ParamSet("FTC_MIX", 16.0, True), ParamSet("FTC_MIX", 17.0, True)]
+    mixed = [e for e in events if e.extra.get("action") == "switch_mixer"]
+    assert [(e.kind, e.fault, e.extra["motors"], e.extra["servos"], e.extra["mask"])
+            for e in mixed] == [("recovered", "motor", [8], [5], 16),
+                                ("recovered", "motor", [1, 8], [1, 5], 17)]
+    assert sets[0][0] + 0.05 <= mixed[0].t <= sets[0][0] + 0.05 + 0.2 + 0.02 + 1e-9
+    reads = [t for t, c in sent if c == ParamRead("FTC_MIX_LD") and 1.0 <= t < mixed[0].t + 1e-9]
+    assert len(reads) >= 1 and all(b - a >= 0.2 - 1e-9 for a, b in zip(reads, reads[1:]))
+    assert "[8]" in mixed[0].detail and mixed[0].extra["notice"] == "MIX off 8 loaded"
+    assert recovery.undo() == [ParamSet("FTC_MIX", 0.0, True)]
+
+
+def test_no_script_means_nothing_is_sent_and_the_request_is_refused() -> None:
+    """An autopilot without ftc_mixer.lua (FTC_MIX_LD never answered). Pass: at most
+    max_attempts PARAM_REQUEST_READs of it, then at the request one ``refused`` event naming
+    FTC_MIX_LD and no PARAM_SET at all; nothing to undo."""
+    recovery, sent, events = _mixer_run(KNOWN, {6.0: TABLE.lookup(frozenset({8}))},
+                                        until_s=7.0)
+    assert not [c for _, c in sent if isinstance(c, ParamSet)]
+    assert len([c for _, c in sent if c == ParamRead("FTC_MIX_LD")]) == 5
+    assert [(e.kind, e.extra["action"]) for e in events] == [("refused", "switch_mixer")]
+    assert "FTC_MIX_LD" in events[0].detail and recovery.undo() == []
+
+
+def test_a_script_that_does_not_load_is_refused_after_the_timeout() -> None:
+    """The script never sets FTC_MIX_LD. Pass: one PARAM_SET, FTC_MIX_LD read every confirm_s,
+    then one ``refused`` event confirm_timeout_s after the request, no ``recovered``."""
+    _, sent, events = _mixer_run(SCRIPT, {1.0: TABLE.lookup(frozenset({8}))},
+                                 until_s=5.0, loads_after_s=None)
+    assert len([c for _, c in sent if isinstance(c, ParamSet)]) == 1
+    assert [(e.kind, e.extra["action"]) for e in events] == [("refused", "switch_mixer")]
+    assert events[0].t == pytest.approx(1.0 + 3.0, abs=0.03) and "did not load" in events[0].detail
+
+
+def test_the_same_entry_is_sent_once_and_none_keeps_the_matrix() -> None:
+    """Pass: the motor guard handing the same entry every step sends one PARAM_SET; None (no
+    failure yet) sends nothing."""
+    entry = TABLE.lookup(frozenset({8}))
+    _, sent, _ = _mixer_run(SCRIPT, {0.5: None, 1.0: entry, 1.5: entry, 2.0: entry})
+    assert [c for _, c in sent if isinstance(c, ParamSet)] == [ParamSet("FTC_MIX", 16.0, True)]
+
+
+def test_no_mixer_parameters_are_read_without_a_table() -> None:
+    """Pass: on a quad (no mixing table) and with switch_mixer off, FTC_MIX / FTC_MIX_LD are never
+    read and a request does nothing (the lockstep golden flights' commands stay as they were)."""
+    for recovery in (AutopilotRecovery(AutopilotRecoveryConfig(), steers_targets=True,
+                                       vehicle=load_named_vehicle("tarot650")),
+                     AutopilotRecovery(AutopilotRecoveryConfig(switch_mixer=False),
+                                       steers_targets=True, vehicle=X8)):
+        commands, _ = recovery.step(0.0, [], [], {})
+        assert not [c for c in commands if isinstance(c, ParamRead) and c.name.startswith("FTC")]
+        assert recovery.mixer(1.0, TABLE.lookup(frozenset({8}))) == []
+
+
+def test_an_unechoed_mixer_request_is_refused_once() -> None:
+    """An autopilot that reports FTC_MIX / FTC_MIX_LD but never echoes the PARAM_SET. Pass:
+    max_attempts PARAM_SETs of FTC_MIX, then exactly one ``refused`` event (no echo), no
+    FTC_MIX_LD confirmation reads, no ``recovered``."""
+    recovery = AutopilotRecovery(AutopilotRecoveryConfig(), steers_targets=True, vehicle=X8)
+    commands, events = [], []
+    for k in range(8 * 50):
+        t = k * 0.02
+        if k == 50:
+            events += recovery.mixer(t, TABLE.lookup(frozenset({8})))
+        c, e = recovery.step(t, [], [], SCRIPT)
+        commands += c
+        events += e
+    assert commands.count(ParamSet("FTC_MIX", 16.0, True)) == 5
+    assert [(e.kind, e.extra["action"]) for e in events] == [("refused", "switch_mixer")]
+    assert "no PARAM_VALUE echo" in events[0].detail
+    assert ParamRead("FTC_MIX_LD") not in commands[commands.index(ParamSet("FTC_MIX", 16.0, True)):]

@@ -116,3 +116,20 @@ def test_between_messages_the_target_follows_its_own_kinematics() -> None:
     assert pos._vel_cmd[0] == pytest.approx(1.5, abs=1e-9)
     pos.stop_target_motion()
     assert pos._vel_cmd == [0.0, 0.0, 0.0] and pos._accel_cmd == [0.0, 0.0, 0.0]
+
+
+def test_feedforward_rotates_the_lean_by_the_targets_yaw_not_a_wrong_voted_yaw() -> None:
+    """A lean of 10° roll holding a west force, the voted yaw 13° off (a heading error of
+    ours; ArduCopter holds the target's yaw 0): the lean's acceleration has no north part
+    (|a_north| ≤ 1e-9 m/s², a_east = g·tan 10° ± 1e-9), whereas rotating by the voted yaw
+    would give a north part of g·tan 10°·sin 13° (0.39 m/s²)."""
+    from companion.control.wind_feedforward import lean_acceleration
+
+    roll = math.radians(10.0)
+    state = VehicleState(np.zeros(3), np.zeros(3), np.array([roll, 0.0, math.radians(-13.0)]),
+                         np.zeros(3))
+    a_n, a_e = lean_acceleration(state, Reference.hold([0.0, 0.0, -3.0], 0.0))
+    assert abs(a_n) <= 1e-9 and a_e == pytest.approx(9.80665 * math.tan(roll), abs=1e-9)
+    b_n, _ = hold_acceleration(state)
+    assert abs(b_n) == pytest.approx(9.80665 * math.tan(roll) * math.sin(math.radians(13.0)),
+                                     rel=1e-6)

@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 
 from companion.faults import Fault
-from companion.model.params import GRAVITY_M_S2, VehicleParams
+from companion.model.params import GRAVITY_M_S2, VehicleParams, load_named_vehicle
 from companion.model.servo_map import ServoMap
 from sitl.json_backend import (
+    motor_parm,
     NO_RANGE_M,
     SERVO16_MAGIC,
     SERVO32_MAGIC,
@@ -363,3 +364,30 @@ def test_json_backend_main_refuses_a_bad_scenario_with_exit_2(tmp_path, capsys) 
                                           'target = "motor6"\nkind = "fail"'))
     assert json_backend_main(["--scenario", str(path), "--instance", "0"]) == 2
     assert "motor6" in capsys.readouterr().err
+
+
+def _ardupilot_pwm(params: dict[str, float], thrust: float) -> float:
+    """ArduPilot's PWM for a normalised thrust (AP_MotorsMulticopter::thrust_to_actuator with
+    apply_thrust_curve_and_volt_scaling at lift_max 1: the inverse of (1 − e)·a + e·a²)."""
+    e = params["MOT_THST_EXPO"]
+    a = thrust if e == 0 else ((e - 1.0) + math.sqrt((1.0 - e) ** 2 + 4.0 * e * thrust)) / (2 * e)
+    actuator = params["MOT_SPIN_MIN"] + (params["MOT_SPIN_MAX"] - params["MOT_SPIN_MIN"]) * a
+    return params["MOT_PWM_MIN"] + actuator * (params["MOT_PWM_MAX"] - params["MOT_PWM_MIN"])
+
+
+def test_motor_parm_makes_ardupilots_normalised_thrust_our_thrust() -> None:
+    """ArduPilot with motor_parm's parameters turns each normalised thrust t ∈ [0, 1] into the
+    PWM at which our quadratic rotor gives t·f_max (within 1e-9 N), and starts its hover
+    throttle at the nominal hover's F_hover / f_max; a polynomial rotor (no exact curve) is
+    refused."""
+    vehicle = load_named_vehicle("modulo_x8")
+    params = {line.split()[0]: float(line.split()[1])
+              for line in motor_parm(vehicle).splitlines() if line and not line.startswith("#")}
+    rotor = vehicle.rotor
+    for t in np.linspace(0.0, 1.0, 21):
+        assert rotor.thrust_n(_ardupilot_pwm(params, t)) == pytest.approx(t * rotor.f_max_n,
+                                                                         abs=1e-9)
+    assert params["MOT_THST_HOVER"] == pytest.approx(
+        float(np.mean(vehicle.hover_thrusts_n())) / rotor.f_max_n, abs=1e-4)
+    with pytest.raises(ValueError, match="no exact ArduPilot thrust curve"):
+        motor_parm(load_named_vehicle("tarot650"))

@@ -75,3 +75,52 @@ def test_an_unknown_mode_is_refused_on_the_ground() -> None:
     config = replace(CONFIG, response=replace(CONFIG.response, action="mode", mode="FLIP_OUT"))
     with pytest.raises(ValueError, match="FLIP_OUT"):
         MotorGuard(X8, config)
+
+
+def test_the_guard_names_the_table_entry_of_the_motors_failed_so_far() -> None:
+    """Motors 6 then 2 dead (synthetic ESC flight). Pass: no entry before the first detection;
+    after it the table's feasible entry {6}; after the second {2, 6}; no command (within the
+    tolerance: the mixer switch is the recovery layer's, not a mode change)."""
+    guard = MotorGuard(X8, CONFIG)
+    seen = []
+    for samples in esc_samples(losses({6: 3.0, 2: 8.0}), 14.0):
+        _, command = guard.step(samples, samples[0].t if samples else 0.0)
+        assert command is None
+        entry = guard.mixing
+        if entry is not None and (not seen or seen[-1] != entry.failed):
+            seen.append(entry.failed)
+    assert seen == [frozenset({6}), frozenset({2, 6})]
+    assert guard.mixing is not None and guard.mixing.feasible
+
+
+def test_an_infeasible_combination_lands_on_the_last_feasible_entry() -> None:
+    """Motors 1, 3, then 2 (1&2&3: no solution, Table 5.3). Pass: one LAND, decided at the
+    third detection with "no feasible mixing entry" in its reason; the entry stays {1, 3}."""
+    guard = MotorGuard(X8, CONFIG)
+    events, commands = guard_flight(guard, {1: 3.0, 3: 6.0, 2: 9.0}, 14.0)
+    assert [c for _, c in commands] == [SetMode("LAND")]
+    fallback = [e for e in events if e["kind"] == "fallback"]
+    assert len(fallback) == 1 and "no feasible mixing entry for motors [1, 2, 3]" in \
+        fallback[0]["detail"]
+    assert guard.mixing is not None and guard.mixing.failed == frozenset({1, 3})
+
+
+def test_a_partial_loss_keeps_the_nominal_matrix() -> None:
+    """Motor 6 at 50 % (partially failed, above failed_max_effectiveness). Pass: its
+    ``motor_failure`` event says partial, and no table entry is named (the matrix stays as it
+    is: README "Octorotor FTC on ArduPilot")."""
+    guard = MotorGuard(X8, CONFIG)
+    effectiveness = lambda t: [0.5 if i == 5 and t >= 3.0 else 1.0 for i in range(8)]  # noqa: E731
+    events = []
+    for samples in esc_samples(effectiveness, 10.0):
+        new, _ = guard.step(samples, samples[0].t if samples else 0.0)
+        events += [e.to_dict() for e in new]
+    assert [(e["sensor"], e["state"]) for e in events] == [("motor6", "partial")]
+    assert guard.mixing is None
+
+
+def test_a_quad_has_no_mixing_entry() -> None:
+    """Pass: the Tarot (no table) names no entry after a failure."""
+    from companion.model.params import load_named_vehicle
+    quad = load_named_vehicle("tarot650")
+    assert MotorGuard(quad, CONFIG).policy.evaluate([0.0, 1.0, 1.0, 1.0]).mixing is None

@@ -47,3 +47,54 @@ def test_achieved_input_waits_for_the_limited_setpoint_and_uses_its_tilt() -> No
     before = commanded.observer._x.z0
     commanded.limited(raw)                               # a no-op without the option
     assert commanded.observer._x.z0 == before
+
+
+def _hover_in_a_gust(observer_input: str, lag_s: float = 0.25, dt: float = 0.04,
+                     force_n: float = 3.0) -> tuple[float, float]:
+    """obs_sta for ardupilot_sitl_quad (its airframe rule's fast observer) holding 3 m up
+    on a point mass whose lean follows the commanded one behind a first-order lag of
+    ``lag_s`` (an autopilot's attitude loop); ``force_n`` east from t = 1 s. (RMS of the
+    east estimate's error after t = 4 s, N; max |east| position, m)."""
+    import math
+
+    import numpy as np
+
+    from companion.control.controller_config import build_wind_observer
+
+    quad = load_named_vehicle("ardupilot_sitl_quad")
+    config = dataclasses.replace(CONFIG, obs_sta=dataclasses.replace(
+        CONFIG.obs_sta, observer_input=observer_input))
+    law = build_position_controller("obs_sta", quad, config)
+    law.observer = build_wind_observer(quad, config, airframe_rule=True)    # same gains
+    law.observer_input = observer_input
+    m, g = quad.mass_kg, 9.80665
+    y = v = lean_acc = 0.0
+    errors, worst = [], 0.0
+    reference = Reference.hold([0.0, 0.0, -3.0])
+    for k in range(int(12.0 / dt)):
+        t = k * dt
+        force = force_n if t >= 1.0 else 0.0
+        roll = math.atan2(lean_acc, g)                  # east acceleration a_y = g·tan(roll)
+        state = VehicleState(np.array([0.0, y, -3.0]), np.array([0.0, v, 0.0]),
+                             np.array([roll, 0.0, 0.0]), np.zeros(3))
+        command = law.update(state, reference, dt)
+        wanted = g * math.tan(command.roll_rad)
+        lean_acc += dt / (lag_s + dt) * (wanted - lean_acc)
+        v += (lean_acc + force / m) * dt
+        y += v * dt
+        worst = max(worst, abs(y))
+        if t >= 4.0:
+            errors.append(law.wind_estimate_n[1] - force)
+    return math.sqrt(sum(e * e for e in errors) / len(errors)), worst
+
+
+def test_measured_input_keeps_the_attitude_lag_out_of_a_fast_estimate() -> None:
+    """The same fast observer (ardupilot_sitl_quad's rule), a 3 N east gust, the lean 0.25 s
+    behind the command: with U from the measured lean the estimate's error after 4 s is
+    ≤ 0.3 N RMS; with the commanded U (the thesis's) it is at least 3× larger and the largest
+    deviation from the hold at least 1/0.6 × larger."""
+    measured_error, measured_worst = _hover_in_a_gust("measured")
+    commanded_error, commanded_worst = _hover_in_a_gust("commanded")
+    assert measured_error <= 0.3, measured_error
+    assert commanded_error >= 3.0 * measured_error, (commanded_error, measured_error)
+    assert measured_worst <= 0.6 * commanded_worst, (measured_worst, commanded_worst)
