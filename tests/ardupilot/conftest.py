@@ -21,6 +21,7 @@ it when ``../shared/ardupilot/bin/arducopter`` is beside the project).
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 import os
@@ -47,6 +48,27 @@ SHARED = Path(BINARY).resolve().parent.parent if HAVE_BINARY else None
 HERE = Path(__file__).resolve().parent
 
 _instance_counter = itertools.count()
+
+
+#: wall seconds the live runs' AutopilotClock waits for a frozen autopilot clock before the
+#: wall takes over (companion/link/clock.py STALL_S: 0.5 s). ArduPilot SITL's physics runs
+#: inside arducopter, so when the host does not schedule arducopter the simulated vehicle is
+#: frozen too — nothing is flying blind — but at 0.5 s the companion reads the host's stall as
+#: a frozen autopilot and falls back on "stale" inputs. Seen in CI beside the main suite: the
+#: autopilot's time_usec advanced 0.12 s over 1.75 wall s mid-flight (octa-quad, twice in one
+#: run). Frozen-autopilot detection itself is tested against our simulated vehicle
+#: (tests/integration/test_hostile_vehicle.py) with the default.
+SITL_STALL_S = 3.0
+
+
+@pytest.fixture(autouse=True)
+def _host_stalls_freeze_the_simulation(monkeypatch) -> None:
+    """Every live run in the tier uses SITL_STALL_S (see there)."""
+    import companion.app.live as live
+    from companion.link.clock import AutopilotClock
+
+    monkeypatch.setattr(live, "AutopilotClock",
+                        functools.partial(AutopilotClock, stall_s=SITL_STALL_S))
 
 
 def pytest_collection_modifyitems(config, items) -> None:
