@@ -181,7 +181,7 @@ def _counts(link: ArduPilotLink) -> tuple[dict[str, int], dict[str, Counter[str]
             {n: Counter(v.rejected) for n, v in streams.items()})
 
 
-def _open_within(url: str, timeout_s: float) -> Transport:
+def open_within(url: str, timeout_s: float) -> Transport:
     """:func:`open_transport` given at most ``timeout_s``: a TCP connect to a host that never
     answers would otherwise wait for the kernel's SYN retries (minutes)."""
     result: list[Transport | BaseException] = []
@@ -218,7 +218,7 @@ def run_check(url: str | Any, vehicle_name: str = "tarot650", *,
                          "0 < window < timeout")
     vehicle = load_named_vehicle(vehicle_name)
     started = wall()
-    transport = _open_within(url, timeout_s) if isinstance(url, str) else open_transport(url)
+    transport = open_within(url, timeout_s) if isinstance(url, str) else open_transport(url)
     observer = _Observer(Decoder(vehicle.servo_map), wall)
     link = ArduPilotLink(transport, servo_map=vehicle.servo_map, freshness=load_freshness(),
                          signing_key=signing_key, observer=observer,

@@ -252,6 +252,34 @@ def _check(args: argparse.Namespace) -> int:
     return EXIT_OK if report.ok else EXIT_CHECKS_FAILED
 
 
+def _timeout_and_window(parser: argparse.ArgumentParser, measured: str) -> None:
+    """``--timeout`` (wall s, the whole command) and ``--window`` (autopilot s ``measured``
+    is taken over) of the commands that measure a connected vehicle (check, tune)."""
+    parser.add_argument("--timeout", type=_positive, default=20.0, metavar="S",
+                        help="wall seconds the whole command may take (default 20)")
+    parser.add_argument("--window", type=_positive, default=3.0, metavar="S",
+                        help=f"autopilot seconds {measured} is measured over (default 3)")
+
+
+def _tune(args: argparse.Namespace) -> int:
+    import json
+
+    from companion.app.tune import run_tune
+
+    try:
+        tuning = run_tune(args.connect, args.name, args.vehicle,
+                          chattering_m_s2=args.chattering, timeout_s=args.timeout,
+                          window_s=args.window)
+    except ValueError as exc:
+        print(f"ftc tune: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    print(json.dumps(tuning.to_dict()) if args.json else tuning.toml(), end="\n" if args.json
+          else "")
+    for what in tuning.missing:
+        print(f"ftc tune: missing {what}", file=sys.stderr)
+    return EXIT_CHECKS_FAILED if tuning.missing else EXIT_OK
+
+
 def _console(args: argparse.Namespace) -> int:
     from companion.app.console import run_console
 
@@ -521,15 +549,32 @@ def build_parser() -> argparse.ArgumentParser:
                             "/dev/serial0,921600 (Cube TELEM2)")
     check.add_argument("--vehicle", default="tarot650", choices=VEHICLES,
                        help="vehicle config the autopilot must match (default tarot650)")
-    check.add_argument("--timeout", type=_positive, default=20.0, metavar="S",
-                       help="wall seconds the whole check may take (default 20)")
-    check.add_argument("--window", type=_positive, default=3.0, metavar="S",
-                       help="autopilot seconds the stream rates are measured over (default 3)")
+    _timeout_and_window(check, "the stream rates")
     check.add_argument("--signing-key", type=_signing_key, default=None, metavar="FILE",
                        help="sign with this MAVLink 2 key (the autopilot has it)")
     check.add_argument("--json", action="store_true",
                        help="print the report as one JSON object instead of the table")
     check.set_defaults(handler=_check)
+
+    tune = commands.add_parser(
+        "tune", help="the wind observer's gains and the feed-forward's lag for a connected "
+                     "vehicle",
+        description="Measure what the observer's gain rule needs on the connected vehicle "
+                    "(LOCAL_POSITION_NED's period on the autopilot's clock; PSC_VELXY_P and "
+                    "PSC_VELXY_I) and print the [observer.airframes.NAME] and [ardupilot_ff] "
+                    "lines for configs/control/default.toml (companion/app/tune.py). Exit 0, 1 "
+                    "naming what could not be measured or read, 2 on a usage error.")
+    tune.add_argument("--connect", required=True, metavar="URL",
+                      help="as ftc check's --connect")
+    tune.add_argument("--name", required=True,
+                      help="the airframe's name in [observer.airframes] (its vehicle file's)")
+    tune.add_argument("--vehicle", default="tarot650", choices=VEHICLES,
+                      help="vehicle config to connect as (streams; default tarot650)")
+    tune.add_argument("--chattering", type=_positive, default=0.1, metavar="A",
+                      help="chattering allowed, m/s^2 peak to peak (default 0.1, (0, 10])")
+    _timeout_and_window(tune, "LOCAL_POSITION_NED's period")
+    tune.add_argument("--json", action="store_true", help="one JSON object instead of TOML")
+    tune.set_defaults(handler=_tune)
 
     console = commands.add_parser(
         "console", help="live dashboard + fault-injection console against a running vehicle",

@@ -23,6 +23,7 @@ import pytest
 from pymavlink import mavutil
 
 from companion.app.cli import main
+from companion.control.controller_config import load_named_control_config
 from companion.model.params import config_dir
 from tests.ardupilot.conftest import SPEEDUP, ArduCopter, SimParams
 
@@ -143,3 +144,22 @@ def test_check_names_a_missing_rangefinder(deployed, capsys) -> None:
     assert items["lidar2"]["measured"] == "no samples"
     assert "RNGFND2_TYPE = 0" in items["lidar2"]["fix"], items["lidar2"]
     assert items["lidar1"]["status"] == "ok", items["lidar1"]
+
+
+def test_tune_reads_the_rule_off_the_real_autopilot(deployed, capsys) -> None:
+    """``ftc tune --connect SERIAL0 --name ardupilot_sitl_quad`` (issue 18). Pass: exit 0;
+    LOCAL_POSITION_NED's period on the autopilot's clock 0.04 s (± 10 %: the 25 Hz ``ftc run``
+    asks for); PSC_VELXY_P 2 and PSC_VELXY_I 1 read, so τ = 2 s; the printed sample period and
+    τ are the ones configs/control/default.toml flies ardupilot_sitl_quad with."""
+    copter, _ = deployed
+    code = main(["tune", "--connect", copter.url, "--name", "ardupilot_sitl_quad", "--json"])
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    print("MEASURED", json.dumps({"test": "ftc_tune", **{k: result[k] for k in (
+        "nav_period_s", "sample_period_s", "alpha", "lag_s", "tau_s", "missing")}}))
+    configured = load_named_control_config()
+    rule = configured.observer.airframes["ardupilot_sitl_quad"]
+    assert code == 0 and not result["missing"], result
+    assert result["nav_period_s"] == pytest.approx(0.04, rel=0.1)
+    assert result["psc"] == {"PSC_VELXY_P": 2.0, "PSC_VELXY_I": 1.0}
+    assert result["tau_s"] == pytest.approx(configured.ardupilot_ff.tau_s, abs=1e-6)
+    assert result["sample_period_s"] == pytest.approx(rule.sample_period_s, rel=0.05)
