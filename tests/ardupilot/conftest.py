@@ -48,6 +48,12 @@ SHARED = Path(BINARY).resolve().parent.parent if HAVE_BINARY else None
 HERE = Path(__file__).resolve().parent
 
 _instance_counter = itertools.count()
+#: where each arducopter runs (its eeprom.bin, logs/, terrain/): memory (tmpfs) where the
+#: machine has it. On the disk, beside the main suite's writes, arducopter froze for 1–4 wall
+#: seconds in CI (its time_usec advanced 0.02–0.12 s meanwhile, then caught up in a burst):
+#: the companion saw every stream stale at once and fell back, and TIMESYNC measured its clock
+#: at 1.49× instead of 2×.
+SCRATCH = "/dev/shm" if os.path.isdir("/dev/shm") and os.access("/dev/shm", os.W_OK) else None
 
 
 #: wall seconds the live runs' AutopilotClock waits for a frozen autopilot clock before the
@@ -148,7 +154,8 @@ class ArduCopter:
         self.port = 5760 + 10 * self.instance
         self.url = f"tcp:127.0.0.1:{self.port}"
         self.serial1_url = f"tcp:127.0.0.1:{self.port + 2}"
-        self.workdir = Path(tempfile.mkdtemp(prefix=f"arducopter-I{self.instance}-"))
+        self.workdir = Path(tempfile.mkdtemp(prefix=f"arducopter-I{self.instance}-",
+                                             dir=SCRATCH))
         defaults = [SHARED / "default_params" / "copter.parm",
                     config_dir() / "ardupilot" / "ftc_sensors.parm"]
         if model == "octa-quad":
