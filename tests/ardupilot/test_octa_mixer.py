@@ -280,6 +280,7 @@ def test_infeasible_combination_commands_land(scripted, tmp_path: Path) -> None:
     assert not [h for h in numbers["hits"] if h[0] < fallback[0]["t"]], numbers
 
 
+@pytest.mark.slow     # the comparison only: the tier in CI runs without it
 def test_the_same_pair_crashes_arducopter_alone(stock, tmp_path: Path) -> None:
     """The same flight on ArduPilot's own OCTAQUAD X mixer (no script): the companion's mixer
     request is ``refused`` (FTC_MIX_LD never reported) and nothing is sent; the baseline the

@@ -11,6 +11,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
+
 from companion.app.live import run_live
 from companion.app.scenario import load_scenario
 
@@ -36,6 +38,8 @@ start = 10.0
 FAULT_STARTS_S = (2.0, 10.0)      # scenario time of each failure, as in SCENARIO
 
 
+@pytest.mark.slow     # its own octa-quad boot; the DM-reset property is held in the main
+# suite on real logs (tests/integration/test_octaquad_motor_failures_replay.py)
 def test_two_failures_named_and_the_dm_follows(octa_quad, tmp_path: Path) -> None:
     """Pass: the ``motor_failure`` events name motor 8 (SERVO5) then motor 2 (SERVO6), each
     within 1.5 s of its fault's scheduled start, and no other motor; 0 wrong identifications,
