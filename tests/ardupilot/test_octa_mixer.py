@@ -198,6 +198,8 @@ def _measured(flight: dict, failures: list[tuple[float, int]]) -> dict:
 PAIR = [(3.0, 8), (13.0, 1)]          # SERVO5 then SERVO1 10 s later (the issue's crash)
 
 
+@pytest.mark.slow     # CI's tier runs without it: in 3 of 4 CI rehearsals an octa-quad flight
+# froze arducopter for 1-5 wall s beside the main suite (cause not found; tests/ardupilot/README.md)
 def test_two_layer_pair_keeps_flying_on_the_script(scripted, tmp_path: Path) -> None:
     """SERVO5 (our motor 8, top front-left) 3 s into a 4 m hover, SERVO1 (motor 1, bottom
     front-right) 10 s later, mission 20 s then LAND. Pass: each failure's ``motor_failure``
@@ -229,6 +231,8 @@ LAYER = [(3.0, 8), (11.0, 2), (19.0, 4), (27.0, 6)]   # SERVO5, 6, 7, 8: the top
 LAYER_LIMIT_M = 0.5
 
 
+@pytest.mark.slow     # CI's tier runs without it: in 3 of 4 CI rehearsals an octa-quad flight
+# froze arducopter for 1-5 wall s beside the main suite (cause not found; tests/ardupilot/README.md)
 def test_top_layer_lost_motor_by_motor(scripted, tmp_path: Path) -> None:
     """SERVO5, 6, 7, 8 (our top motors 8, 2, 4, 6) one every 8 s from 3 s into the hover,
     mission 35 s. Pass: the first three failures detected and their entries loaded ({8},
@@ -255,6 +259,8 @@ def test_top_layer_lost_motor_by_motor(scripted, tmp_path: Path) -> None:
 INFEASIBLE = [(3.0, 1), (9.0, 3), (15.0, 2)]   # SERVO1, SERVO4, SERVO6: 1&2&3 has no solution
 
 
+@pytest.mark.slow     # CI's tier runs without it: in 3 of 4 CI rehearsals an octa-quad flight
+# froze arducopter for 1-5 wall s beside the main suite (cause not found; tests/ardupilot/README.md)
 def test_infeasible_combination_commands_land(scripted, tmp_path: Path) -> None:
     """Motors 1, 3, then 2 (SERVO1, 4, 6; ``configs/scenarios/ftc_infeasible.toml``'s order:
     1&3 is controllable, 1&2&3 has no entry in Table 5.3). Pass: entries {1} and {1, 3}
