@@ -40,7 +40,7 @@ import math
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -279,14 +279,21 @@ def _send_reads(link: ArduPilotLink, reads: list[str], observer: _Observer,
     """(Re-)send each PARAM_REQUEST_READ not yet answered, and the AUTOPILOT_VERSION request,
     up to :data:`READ_ATTEMPTS` times each; whether anything was sent."""
     before = sum(sent.values())
-    for name in reads:
-        if name not in link.params and sent[name] < READ_ATTEMPTS:
-            link.send_command(ParamRead(name))
-            sent[name] += 1
+    read_unanswered(link, reads, sent)
     if "AUTOPILOT_VERSION" not in observer.latest and sent["AUTOPILOT_VERSION"] < READ_ATTEMPTS:
         link.request_message("AUTOPILOT_VERSION")
         sent["AUTOPILOT_VERSION"] += 1
     return sum(sent.values()) > before
+
+
+def read_unanswered(link: ArduPilotLink, names: Iterable[str], sent: Counter[str],
+                    attempts: int = READ_ATTEMPTS) -> None:
+    """PARAM_REQUEST_READ of each of ``names`` the autopilot has not answered yet, up to
+    ``attempts`` sends each (counted in ``sent``); the caller paces the rounds."""
+    for name in names:
+        if name not in link.params and sent[name] < attempts:
+            link.send_command(ParamRead(name))
+            sent[name] += 1
 
 
 def _reads_done(link: ArduPilotLink, reads: list[str], observer: _Observer,

@@ -30,16 +30,16 @@ from __future__ import annotations
 import math
 import re
 import time
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from companion.app.check import open_within
+from companion.app.check import open_within, read_unanswered
 from companion.app.core import CoreConfig
 from companion.app.live import streams_for
 from companion.control.wind_observer import ObserverGains, gains_for_sampling, step_response
 from companion.link import ArduPilotLink, load_freshness
-from companion.link.commands import ParamRead
 from companion.model.params import load_named_vehicle
 
 #: ArduCopter's velocity PI gains the feed-forward's lag is read from
@@ -142,16 +142,13 @@ def run_tune(url: str, name: str, vehicle_name: str = "tarot650", *,
     link = ArduPilotLink(open_within(url, timeout_s), servo_map=vehicle.servo_map,
                          freshness=load_freshness(), observer=observe)
     link.request_streams(streams_for(vehicle.n_motors))
-    reads = {n: 0 for n in VELOCITY_PI}
+    reads: Counter[str] = Counter()        # PARAM_REQUEST_READs sent per name
     next_read = -math.inf
     try:
         while (now := wall() - started) < timeout_s and link.closed is None:
             link.poll(now)
             if link.autopilot is not None and now >= next_read:
-                for n in VELOCITY_PI:
-                    if n not in link.params and reads[n] < READ_ATTEMPTS:
-                        link.send_command(ParamRead(n))
-                        reads[n] += 1
+                read_unanswered(link, VELOCITY_PI, reads, READ_ATTEMPTS)
                 next_read = now + READ_RETRY_S
             measured = len(stamps) >= 2 and stamps[-1] - stamps[0] >= window_s
             read = all(n in link.params or reads[n] >= READ_ATTEMPTS for n in VELOCITY_PI)
