@@ -25,9 +25,9 @@ from importlib.metadata import PackageNotFoundError, version
 from typing import Any, TypeVar
 
 from companion.config import InputError
+from companion.model.params import VEHICLES
 
 EXIT_OK, EXIT_CHECKS_FAILED, EXIT_USAGE = 0, 1, 2
-VEHICLES = ("tarot650", "dji_s500", "modulo_x8")
 #: world seeds: what numpy's generators and a scenario's ``seed`` key accept
 SEED_MAX = 2 ** 32 - 1
 

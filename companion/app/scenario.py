@@ -21,9 +21,8 @@ from companion.estimation.perception_config import perception_config_names
 from companion.faults import Fault
 from companion.faults.vocabulary import (MOTOR_KINDS, SOFTWARE_KINDS, TARGETS,
                                          faults_from_tables, motor_index)
-from companion.model.params import VehicleParams, config_dir, load_named_vehicle
+from companion.model.params import VEHICLES, VehicleParams, config_dir, load_named_vehicle
 
-VEHICLES = ("tarot650", "dji_s500", "modulo_x8")
 #: who flies the trajectory: ArduPilot's own position controller fed position targets (plain,
 #: or with the wind observer's acceleration feed-forward), or one of our position controllers
 #: through SET_ATTITUDE_TARGET (companion/control)

@@ -31,6 +31,12 @@ def config_dir() -> Path:
     return Path(env) if env else Path(__file__).resolve().parents[2] / "configs"
 
 
+#: the named vehicle configs shipped in ``configs/vehicles/`` (what ``--vehicle`` and a
+#: scenario's ``vehicle`` accept): the thesis's three airframes and ArduPilot SITL's quad
+#: (``--model quad``'s SIM_Frame, for flights on the real autopilot)
+VEHICLES = ("tarot650", "dji_s500", "modulo_x8", "ardupilot_sitl_quad")
+
+
 def vehicle_path(name: str) -> Path:
     """Path of ``configs/vehicles/NAME.toml``."""
     return config_dir() / "vehicles" / f"{name}.toml"

@@ -42,7 +42,15 @@ from companion.model.params import config_dir
 
 BINARY = os.environ.get("ARDUPILOT_SITL")
 #: ArduPilot SITL's --speedup for the tier (the live run's clock follows the autopilot's)
-SPEEDUP = float(os.environ.get("ARDUPILOT_SPEEDUP", "2"))
+SPEEDUP = float(os.environ.get("ARDUPILOT_SPEEDUP", "4"))
+#: the octa-quad's in test_octa_mixer.py and test_octa_perception.py: at 4x on two loaded
+#: cores its Lua mixer answered a request 9.3 autopilot s late and the motor detector named a
+#: second failure 4.1 s late or never (README "Speed-up")
+OCTA_SPEEDUP = float(os.environ.get("ARDUPILOT_OCTA_SPEEDUP", str(min(SPEEDUP, 2.0))))
+#: the wind test's quad (``wind_quad``): at 4x on two loaded cores the companion falls behind
+#: the autopilot's clock in bursts, and the wind observer (stepped every control period)
+#: strayed past its bound in 1 of 2 runs (README "Speed-up")
+WIND_SPEEDUP = float(os.environ.get("ARDUPILOT_WIND_SPEEDUP", str(min(SPEEDUP, 2.0))))
 HAVE_BINARY = bool(BINARY) and Path(BINARY).is_file() and os.access(BINARY, os.X_OK)
 SHARED = Path(BINARY).resolve().parent.parent if HAVE_BINARY else None
 HERE = Path(__file__).resolve().parent
@@ -406,6 +414,42 @@ def param_schedule(mission: Mission, phase: str,
     return thread
 
 
+def take_off(sim, altitude_m: float, timeout_s: float = 30.0) -> None:
+    """GUIDED, arm (retried until EKF3 has a position), MAV_CMD_NAV_TAKEOFF, up to 90 %.
+
+    ``sim.keep`` must hold GLOBAL_POSITION_INT (the height), STATUSTEXT and COMMAND_ACK (what
+    a failure message quotes)."""
+    deadline = time.monotonic() + timeout_s
+    while not (sim.armed() and sim.custom_mode() == 4):
+        assert time.monotonic() < deadline, "would not arm in GUIDED: " + " | ".join(
+            map(str, said(sim)[-10:]))
+        set_mode(sim, "GUIDED")            # refused until EKF3 has a position
+        sim.conn.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                       1, 0, 0, 0, 0, 0, 0)
+        sim.wait(lambda: bool(sim.armed()) and sim.custom_mode() == 4, 1.0)
+
+    def height() -> float:
+        with sim._lock:
+            pos = [m for _, m in sim.messages if m.get_type() == "GLOBAL_POSITION_INT"]
+        return pos[-1].relative_alt / 1000.0 if pos else 0.0
+    while height() < 0.2:                 # re-sent until it climbs (armed: auto-disarm in 10 s)
+        assert time.monotonic() < deadline and sim.armed(), (
+            f"no climb, mode {sim.custom_mode()}, height {height():.2f} m: "
+            + " | ".join(map(str, said(sim)[-25:])))
+        sim.conn.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_NAV_TAKEOFF, 0,
+                                       0, 0, 0, 0, 0, 0, altitude_m)
+        sim.wait(lambda: height() >= 0.2, 1.0)
+    assert sim.wait(lambda: height() >= 0.9 * altitude_m, 10.0), f"height {height()} m"
+
+
+def said(sim) -> list[tuple]:
+    """SERIAL1's STATUSTEXT and COMMAND_ACK so far (for failure messages)."""
+    with sim._lock:
+        return [(round(t, 2), m.get_type(), getattr(m, "text", None) or
+                 (getattr(m, "command", None), getattr(m, "result", None)))
+                for t, m in sim.messages if m.get_type() in ("STATUSTEXT", "COMMAND_ACK")]
+
+
 def land_and_disarm(sim: SimParams, timeout_s: float = 40.0) -> bool:
     """Bring the vehicle down (LAND) and wait for it to disarm."""
     if sim.armed():
@@ -442,13 +486,15 @@ FAULT_FREE = {"SIM_GPS1_GLTCH_X": 0.0, "SIM_GPS1_GLTCH_Y": 0.0, "SIM_GPS2_GLTCH_
               "FTC_MIX": 0.0}
 
 
-def _on_the_ground(holder: list[ArduCopter], model: str, **launch,
-                   ) -> Iterator[tuple[ArduCopter, SimParams]]:
-    """The holder's vehicle (started with ``launch``, :class:`ArduCopter`'s keywords, or
-    restarted if dead) on the ground, disarmed, with a SERIAL1 connection; afterwards every
-    fault in FAULT_FREE that a test set is cleared and the vehicle landed."""
+def _on_the_ground(holder: list[ArduCopter], model: str, speedup: float | None = None,
+                   **launch) -> Iterator[tuple[ArduCopter, SimParams]]:
+    """The holder's vehicle (started with ``launch``, :class:`ArduCopter`'s keywords, at
+    ``speedup``, by default :data:`SPEEDUP`, or restarted if dead) on the ground, disarmed,
+    with a SERIAL1 connection; afterwards every fault in FAULT_FREE that a test set is cleared
+    and the vehicle landed."""
     if not holder or not holder[-1].alive:
-        holder.append(ArduCopter(model, speedup=SPEEDUP, **launch))
+        holder.append(ArduCopter(model, speedup=SPEEDUP if speedup is None else speedup,
+                                 **launch))
     copter = holder[-1]
     sim = SimParams(copter.serial1_url, lambda: copter.alive)
     try:
@@ -472,6 +518,21 @@ def _on_the_ground(holder: list[ArduCopter], model: str, **launch,
 def quad(quad_holder: list[ArduCopter]) -> Iterator[tuple[ArduCopter, SimParams]]:
     """The session's quad on the ground, disarmed, with a SERIAL1 connection to it."""
     yield from _on_the_ground(quad_holder, "quad")
+
+
+@pytest.fixture(scope="module")
+def wind_quad_holder(quad_holder: list[ArduCopter]) -> Iterator[list[ArduCopter]]:
+    """A quad at :data:`WIND_SPEEDUP` for the module; the session's quad is killed first so
+    that the two never run at once (a later test restarts it)."""
+    for copter in quad_holder:
+        copter.kill()
+    yield from _killed_at_the_end()
+
+
+@pytest.fixture
+def wind_quad(wind_quad_holder: list[ArduCopter]) -> Iterator[tuple[ArduCopter, SimParams]]:
+    """The module's :data:`WIND_SPEEDUP` quad on the ground, disarmed, with SERIAL1."""
+    yield from _on_the_ground(wind_quad_holder, "quad", speedup=WIND_SPEEDUP)
 
 
 @pytest.fixture(scope="module")

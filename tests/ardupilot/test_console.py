@@ -26,43 +26,10 @@ from companion.app import cli
 from companion.app.summary import DETECTIONS
 from tests.integration.test_console import _ask, _command_socket, _free_port
 
-from .conftest import SPEEDUP, land_and_disarm, set_mode
+from .conftest import SPEEDUP, land_and_disarm, take_off
 from .test_flights import HOME_LAT_DEG, M_PER_DEG_LAT, _report
 
 GLITCH = ("SIM_GPS1_GLTCH_X", "SIM_GPS1_GLTCH_Y")
-
-
-def _take_off(sim, altitude_m: float, timeout_s: float = 30.0) -> None:
-    """GUIDED, arm (retried until EKF3 has a position), MAV_CMD_NAV_TAKEOFF, up to 90 %."""
-    deadline = time.monotonic() + timeout_s
-    while not (sim.armed() and sim.custom_mode() == 4):
-        assert time.monotonic() < deadline, "would not arm in GUIDED: " + " | ".join(
-            map(str, _said(sim)[-10:]))
-        set_mode(sim, "GUIDED")            # refused until EKF3 has a position
-        sim.conn.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
-                                       1, 0, 0, 0, 0, 0, 0)
-        sim.wait(lambda: bool(sim.armed()) and sim.custom_mode() == 4, 1.0)
-
-    def height() -> float:
-        with sim._lock:
-            pos = [m for _, m in sim.messages if m.get_type() == "GLOBAL_POSITION_INT"]
-        return pos[-1].relative_alt / 1000.0 if pos else 0.0
-    while height() < 0.2:                 # re-sent until it climbs (armed: auto-disarm in 10 s)
-        assert time.monotonic() < deadline and sim.armed(), (
-            f"no climb, mode {sim.custom_mode()}, height {height():.2f} m: "
-            + " | ".join(map(str, _said(sim)[-25:])))
-        sim.conn.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_NAV_TAKEOFF, 0,
-                                       0, 0, 0, 0, 0, 0, altitude_m)
-        sim.wait(lambda: height() >= 0.2, 1.0)
-    assert sim.wait(lambda: height() >= 0.9 * altitude_m, 10.0), f"height {height()} m"
-
-
-def _said(sim) -> list[tuple]:
-    """SERIAL1's STATUSTEXT and COMMAND_ACK so far (for failure messages)."""
-    with sim._lock:
-        return [(round(t, 2), m.get_type(), getattr(m, "text", None) or
-                 (getattr(m, "command", None), getattr(m, "result", None)))
-                for t, m in sim.messages if m.get_type() in ("STATUSTEXT", "COMMAND_ACK")]
 
 
 def _echoed_since(sim, name: str, boot_s: float) -> list[float]:
@@ -107,7 +74,7 @@ def test_console_gps1_offset_becomes_sim_gps1_glitch_and_is_identified(quad, tmp
     try:
         client = _command_socket(port)
         with client:
-            _take_off(sim, 1.5)
+            take_off(sim, 1.5)
             airborne = time.monotonic()
             deadline = time.monotonic() + 15.0
             while "phase monitor" not in (status := _ask(client, "status")):

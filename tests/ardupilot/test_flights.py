@@ -1,9 +1,9 @@
 """The companion flying real ArduCopter 4.7 SITL (``run_live``, in process).
 
 Every test flies the session's quad (``conftest.py``: one ``arducopter --speedup``
-``ARDUPILOT_SPEEDUP`` (2) per worker; EKF3's first position takes 20–40 autopilot seconds,
-later flights re-arm at once; the run's clock follows the autopilot's, so every time here is
-in autopilot seconds) with a short scenario from
+``ARDUPILOT_SPEEDUP`` (4; the octa-quad ``ARDUPILOT_OCTA_SPEEDUP``, 2) per worker; EKF3's first
+position takes 20–40 autopilot seconds, later flights re-arm at once; the run's clock follows
+the autopilot's, so every time here is in autopilot seconds) with a short scenario from
 ``scenarios/`` (1.5 m take-off, 1 s settle, a short hold) and states its pass criteria in its
 docstring; the numbers measured are in ``README.md``. The lost-link test kills the autopilot;
 it is last of the quad's tests and the fixture starts a fresh one for any test after it. The

@@ -32,7 +32,8 @@ from companion.app.scenario import load_scenario
 from companion.control.ardupilot_mixer import vehicle_table, write_files
 from companion.model.params import load_named_vehicle
 
-from .conftest import ArduCopter, Mission, SimParams, _killed_at_the_end, _on_the_ground
+from .conftest import (OCTA_SPEEDUP, ArduCopter, Mission, SimParams, _killed_at_the_end,
+                       _on_the_ground)
 from .test_flights import _report
 
 VEHICLE = load_named_vehicle("modulo_x8")
@@ -82,7 +83,7 @@ def _switch(holder: list[ArduCopter], scripted: bool) -> None:
 def scripted(octa_holder_mixer, mixer_files) -> Iterator[tuple[ArduCopter, SimParams]]:
     """The octa-quad with ftc_mixer.lua and ftc_mixer.parm, on the ground, disarmed."""
     _switch(octa_holder_mixer, True)
-    yield from _on_the_ground(octa_holder_mixer, "octa-quad",
+    yield from _on_the_ground(octa_holder_mixer, "octa-quad", speedup=OCTA_SPEEDUP,
                               extra_defaults=(mixer_files / "ftc_mixer.parm",),
                               scripts=mixer_files / "scripts")
 
@@ -91,7 +92,7 @@ def scripted(octa_holder_mixer, mixer_files) -> Iterator[tuple[ArduCopter, SimPa
 def stock(octa_holder_mixer) -> Iterator[tuple[ArduCopter, SimParams]]:
     """The octa-quad on ArduPilot's own OCTAQUAD X mixer, on the ground, disarmed."""
     _switch(octa_holder_mixer, False)
-    yield from _on_the_ground(octa_holder_mixer, "octa-quad")
+    yield from _on_the_ground(octa_holder_mixer, "octa-quad", speedup=OCTA_SPEEDUP)
 
 
 def _fly(copter: ArduCopter, sim: SimParams, tmp_path: Path, duration_s: float,

@@ -11,10 +11,14 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from collections.abc import Iterator
+
 import pytest
 
 from companion.app.live import run_live
 from companion.app.scenario import load_scenario
+
+from .conftest import OCTA_SPEEDUP, ArduCopter, SimParams, _on_the_ground
 
 #: hover at 2 m; motors 8 (SERVO5) and 2 (SERVO6) fail 8 s apart; LAND at 16 s
 SCENARIO = """
@@ -36,6 +40,13 @@ kind = "fail"
 start = 10.0
 """
 FAULT_STARTS_S = (2.0, 10.0)      # scenario time of each failure, as in SCENARIO
+
+
+@pytest.fixture
+def octa_quad(octa_holder: list[ArduCopter]) -> Iterator[tuple[ArduCopter, SimParams]]:
+    """conftest's ``octa_quad`` at :data:`OCTA_SPEEDUP` (2): at 4x the second failure was
+    named 4.1 s late."""
+    yield from _on_the_ground(octa_holder, "octa-quad", speedup=OCTA_SPEEDUP)
 
 
 @pytest.mark.slow     # its own octa-quad boot; the DM-reset property is held in the main

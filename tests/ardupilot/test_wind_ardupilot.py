@@ -93,7 +93,8 @@ def estimate_stats(rows: list[dict[str, str]], gust_t: float | None) -> dict:
     return out
 
 
-def test_gust_step_from_the_east_acts_at_once_and_the_observer_follows(quad, tmp_path: Path) -> None:
+def test_gust_step_from_the_east_acts_at_once_and_the_observer_follows(wind_quad, tmp_path: Path
+                                                                       ) -> None:
     """``ardupilot_ff`` hovering at 3 m, calm; SIM_WIND_SPD steps 0 → 3 m/s (SIM_WIND_DIR 90,
     SIM_WIND_T 1) 3 s into the mission. Pass: before the step the truth stays within 0.15 m
     of the reference; within 1.0 s of the PARAM_SET the truth has moved ≥ 0.03 m west
@@ -102,7 +103,7 @@ def test_gust_step_from_the_east_acts_at_once_and_the_observer_follows(quad, tmp
     within 0.3 N of 0 (the lean read in the target's yaw); landed. (The largest deviation
     after the gust is not asserted: with the feed-forward it is as often north or south,
     ±0.05–0.11 m, as west.)"""
-    copter, sim = quad
+    copter, sim = wind_quad
     for name, value in (("SIM_WIND_T", WIND_NO_LIMIT), ("SIM_WIND_DIR", WIND_FROM_DEG),
                         ("SIM_WIND_SPD", 0.0), ("SIM_WIND_TURB", 0.0)):
         sim.set(name, value)

@@ -272,3 +272,15 @@ def test_expected_outcome(tmp_path: Path, outcome: str) -> None:
 def test_unknown_outcome(tmp_path: Path) -> None:
     error = config_error(write(tmp_path, MINIMAL + '[expect]\noutcome = "crashed"\n'))
     assert error.key == "expect.outcome" and "landed" in error.message
+
+
+def test_every_shipped_vehicle_config_can_be_named(tmp_path: Path) -> None:
+    """Pass: the names ``--vehicle`` and a scenario's ``vehicle`` accept are exactly the files
+    of configs/vehicles/ (a new file cannot be forgotten, a name cannot dangle), and a scenario
+    naming each of them loads with that vehicle (ArduPilot SITL's quad included)."""
+    from companion.model.params import VEHICLES, config_dir
+    assert set(VEHICLES) == {p.stem for p in (config_dir() / "vehicles").glob("*.toml")}
+    assert "ardupilot_sitl_quad" in VEHICLES
+    for name in VEHICLES:
+        text = MINIMAL.replace('vehicle = "tarot650"', f'vehicle = "{name}"')
+        assert load_scenario(write(tmp_path, text, f"{name}.toml")).vehicle == name
