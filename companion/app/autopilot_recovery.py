@@ -6,18 +6,24 @@ module owns :class:`AutopilotRecovery`, which turns identified sensor faults int
 the autopilot through ArduPilot's own mechanisms (``configs/recovery/default.toml``,
 :class:`AutopilotRecoveryConfig`). Every parameter an action needs is read (PARAM_REQUEST_READ,
 every ``retry_s``, ``max_attempts`` times) when the recovery starts, so that it can be put back;
-an autopilot that never reported it (another firmware, an aircraft set up otherwise) gets no
+an autopilot that never reported it (another firmware, an aircraft set up otherwise), or
+reported a value it cannot take (:data:`PARAM_RANGES`: NaN, 1e30 from the wire), gets no
 PARAM_SET: the action is **refused** with a ``refused`` event, never sent blind. Each PARAM_SET
 is re-sent every ``retry_s`` until its PARAM_VALUE echo shows it (no echo after
 ``max_attempts``: ``refused``). ArduPilot stores every PARAM_SET in its EEPROM, so whatever is
-still changed when the run ends is set back (:meth:`AutopilotRecovery.undo`).
+still changed when the run ends is set back by the same driver
+(:meth:`AutopilotRecovery.put_back`, which the run loop calls after its last tick: re-sent every
+:data:`UNDO_RETRY_S` for :data:`UNDO_CONFIRM_S`, then ``refused`` naming the parameter).
 
 **GPS receiver** (``identified`` hardware, ``gps1``/``gps2``):
 
 * ``switch_receiver`` — AP_GPS's selection: ``GPS_AUTO_SWITCH`` 0 ("use primary") and
   ``GPS_PRIMARY`` = the healthy receiver (0-based), so that EKF3 fuses the healthy one.
 * ``correct_targets`` (``never``, ``when_not_switched`` — the default: only when the switch
-  was refused or is off — or ``always``) — for the controllers that give ArduPilot positions
+  was refused or is off —, ``until_settled`` — from the identification until ``settle_s``
+  after the switch's echo, then faded out over ``fade_s``: EKF3 resets its position onto the
+  new receiver at its next GPS fusion, so the correction covers only the time before — or
+  ``always``) — for the controllers that give ArduPilot positions
   (``ardupilot``, ``ardupilot_ff``): ArduCopter's position controller flies the target against
   its own estimate, and EKF3 takes a receiver's glitch whole (a 3 m SIM_GPS1_GLTCH moved it
   3.06 m with no message, ``tests/ardupilot``). While the fault lasts every position target is
@@ -29,8 +35,9 @@ still changed when the run ends is set back (:meth:`AutopilotRecovery.undo`).
   horizontal only (ArduPilot's altitude source is the barometer, EK3_SRC1_POSZ = 1: a GPS fault
   does not move it); ``baseline`` is the mean of ``nav − voted`` over the ``baseline_s`` before
   the identification — the two estimators' ordinary disagreement, which must not become a step
-  of the target. No NavSample ever received: ``refused``. While it corrects, a NavSample older
-  than ``nav_timeout_s`` or a correction larger than ``max_correction_m`` makes
+  of the target. No NavSample ever received: ``refused``. While it corrects, LOCAL_POSITION_NED
+  stale on the link's watchdog (``nav1``: its freshness limit, ``configs/link/default.toml``,
+  0.5 s at 25 Hz) or a correction larger than ``max_correction_m`` makes
   :meth:`AutopilotRecovery.blind` say why, and the core falls back (it cannot know where
   ArduPilot will fly a target).
 * **restored** when perception takes the receiver back (its ``restored`` event: it agrees with
@@ -42,7 +49,9 @@ Which GPS action is better was measured on real ArduCopter 4.7 SITL
 (``tests/ardupilot/test_recovery.py``, README "Recovery through ArduPilot"): with the switch
 EKF3 flies on the healthy receiver and the aircraft is as good as fault-free; the correction
 makes the aircraft as good as the voted estimate, which is worse than EKF3 on a healthy
-receiver — hence the default.
+receiver — hence the default. ``until_settled`` measured no better than the switch alone: what
+remains (≈ 0.2 m, ≈ 2 s after a 3 m glitch) is EKF3's velocity, pulled by the glitch before the
+switch and not reset with its position, which no target correction by position removes.
 
 **IMU** (``identified`` hardware, ``imu1``/``imu2``; a frozen gyro or accelerometer is its
 IMU's): ``exclude_imu`` — ``INS_USE`` / ``INS_USE2`` = 0. ArduPilot reads it at run time
@@ -90,6 +99,7 @@ from companion.control.mixing import MixingEntry
 from companion.estimation.perception import PerceptionOutput
 from companion.events import Event
 from companion.link.commands import Command, ParamRead, ParamSet
+from companion.link.validate import NAV_STREAM, Watchdog, param_refusal
 from companion.model.params import VehicleParams, config_dir
 from companion.samples import NavSample, Sample
 
@@ -101,16 +111,31 @@ GPS_PARAMS = ("GPS_AUTO_SWITCH", "GPS_PRIMARY")
 IMU_PARAMS = {"imu1": "INS_USE", "imu2": "INS_USE2"}
 #: EKF3's height source (AP_NavEKF_Source): 1 barometer, 2 rangefinder
 HEIGHT_SOURCE, BARO, RANGEFINDER = "EK3_SRC1_POSZ", 1.0, 2.0
+#: the values each parameter an action reads may take (all integers: AP_GPS's GPS_AUTO_SWITCH
+#: 0–4 and GPS_PRIMARY 0–1, AP_InertialSensor's INS_USE(2) 0–1, AP_NavEKF_Source's
+#: EK3_SRC1_POSZ 0–6, ftc_mixer.lua's 8-motor masks): a PARAM_VALUE outside is not a value read
+#: at the start — its action is refused, and it is never put back
+PARAM_RANGES = {"GPS_AUTO_SWITCH": (0.0, 4.0), "GPS_PRIMARY": (0.0, 1.0), "INS_USE": (0.0, 1.0),
+                "INS_USE2": (0.0, 1.0), HEIGHT_SOURCE: (0.0, 6.0), MIX_PARAM: (0.0, 255.0),
+                LOADED_PARAM: (0.0, 255.0)}
 SWITCH, CORRECT, EXCLUDE, HEIGHT, MIXER = ("switch_receiver", "correct_targets", "exclude_imu",
                                            "height_source", "switch_mixer")
+#: the end of a run's action: every parameter still changed set back to its value at the start
+PUT_BACK = "put_back"
+#: how long the end of a run waits (s, on the run clock; the run loop also bounds it on the wall
+#: clock: a lost autopilot's clock stands still) for ArduPilot to echo the parameters put back,
+#: re-sending the ones not yet echoed every UNDO_RETRY_S
+UNDO_CONFIRM_S = 3.0
+UNDO_RETRY_S = 0.5
 #: when ``correct_targets`` applies
-CORRECT_WHEN = ("never", "when_not_switched", "always")
+CORRECT_WHEN = ("never", "when_not_switched", "until_settled", "always")
 MECHANISM = {SWITCH: "PARAM_SET GPS_AUTO_SWITCH, GPS_PRIMARY",
              CORRECT: "SET_POSITION_TARGET_LOCAL_NED corrected by LOCAL_POSITION_NED",
              EXCLUDE: "PARAM_SET INS_USE / INS_USE2",
              HEIGHT: "PARAM_SET EK3_SRC1_POSZ",
              MIXER: f"PARAM_SET {MIX_PARAM}, ftc_mixer.lua loads the entry, {LOADED_PARAM} "
-                    "echoes it"}
+                    "echoes it",
+             PUT_BACK: "PARAM_SET of the value read at the start, until echoed"}
 
 
 @dataclass(frozen=True)
@@ -121,7 +146,8 @@ class AutopilotRecoveryConfig:
     correct_targets: str = "when_not_switched"     # one of CORRECT_WHEN
     baseline_s: float = 2.0
     max_correction_m: float = 10.0
-    nav_timeout_s: float = 0.5
+    settle_s: float = 0.5
+    fade_s: float = 1.0
     exclude_imu: bool = True
     height_source: bool = True
     switch_mixer: bool = True
@@ -152,7 +178,8 @@ def load_recovery_config(path: str | Path) -> AutopilotRecoveryConfig:
         correct_targets=pos.string("correct_targets", CORRECT_WHEN),
         baseline_s=pos.number("baseline_s", 0.1, 60.0),
         max_correction_m=pos.number("max_correction_m", 0.5, 100.0),
-        nav_timeout_s=pos.number("nav_timeout_s", 0.05, 5.0),
+        settle_s=pos.number("settle_s", 0.0, 30.0),
+        fade_s=pos.number("fade_s", 0.0, 30.0),
         exclude_imu=imu.boolean("exclude_imu"),
         height_source=lidar.boolean("height_source"),
         switch_mixer=mixer.boolean("switch_mixer"),
@@ -175,13 +202,17 @@ def load_named_recovery_config(name: str = "default") -> AutopilotRecoveryConfig
 
 @dataclass
 class _ParamWrite:
-    """A PARAM_SET of ``action`` re-sent until its echo shows ``value``."""
+    """A PARAM_SET of ``action`` re-sent every ``retry_s`` (from its first send, without drift)
+    until its echo shows ``value``, at most ``max_attempts`` times
+    (:meth:`AutopilotRecovery._write_params`)."""
 
     action: str
     name: str
     value: float
+    retry_s: float
+    max_attempts: int
     attempts: int = 0
-    last_s: float = -math.inf
+    due_s: float = -math.inf            # the next send (or the refusal) is due
 
 
 @dataclass
@@ -202,6 +233,8 @@ class _Episode:
     branch: str | None
     actions: list[str] = field(default_factory=list)
     baseline: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    switched_s: float | None = None     # when the switch's PARAM_SETs were all echoed
+    weight: float = 1.0                 # of the correction: 1 until settled, then faded to 0
 
 
 class AutopilotRecovery:
@@ -222,27 +255,34 @@ class AutopilotRecovery:
         self._mix: _MixerRequest | None = None           # sent, not yet confirmed
         self.episode: _Episode | None = None     # the GPS receiver's
         self._original: dict[str, float] = {}   # parameter → value read at the start
+        self._hostile: dict[str, str] = {}      # parameter → why its reported value is unusable
         self._changed: set[str] = set()         # parameters set and not yet set back
         self._reads: dict[str, int] = {}
         self._last_read_s = -math.inf
         self._writes: list[_ParamWrite] = []
-        self._nav: NavSample | None = None
-        self._nav_t = -math.inf          # when it was received (the caller's clock)
+        self._putting_back = False              # put_back() has started: the run is over
+        self._nav: NavSample | None = None     # ArduPilot's latest estimate
+        self._watchdog: Watchdog | None = None  # the link's: owns nav1's freshness
         self._offsets: deque[tuple[float, np.ndarray]] = deque()   # (t, nav − voted) NE
         self._done: set[str] = set()            # IMUs excluded, rangefinders acted on
 
     # --- the step --------------------------------------------------------------------------
     def step(self, t: float, samples: Sequence[Sample], outputs: Sequence[PerceptionOutput],
-             params: Mapping[str, float]) -> tuple[list[Command], list[Event]]:
+             params: Mapping[str, float], *, watchdog: Watchdog | None = None
+             ) -> tuple[list[Command], list[Event]]:
         """Follow the inputs, act on this step's ``identified`` events, restore, and return
-        the commands to send and the events of what was done."""
+        the commands to send and the events of what was done. ``watchdog``: the link's, which
+        says whether LOCAL_POSITION_NED (``nav1``) is fresh (None: no freshness checks)."""
+        self._watchdog = watchdog
         commands: list[Command] = self._read_params(t, params)
         events: list[Event] = []
         for sample in samples:
             if isinstance(sample, NavSample):
-                self._nav, self._nav_t = sample, t
+                self._nav = sample
+        fresh = self._nav_stale(t) is None
         for output in outputs:
-            self._note_offset(output)
+            if fresh:
+                self._note_offset(output)
             for event in output.events:
                 if event.kind == "identified" and event.fault == "hardware":
                     events += self._identified(t, event)
@@ -250,6 +290,7 @@ class AutopilotRecovery:
                       and event.sensor == self.episode.sensor):
                     events += self._restore(t, event)
         commands += self._write_params(t, params, events)
+        events += self._settle(t, params)
         commands += self._confirm_mixer(t, params, events)
         return commands, events
 
@@ -265,12 +306,11 @@ class AutopilotRecovery:
         missing = [n for n in (LOADED_PARAM, MIX_PARAM) if n not in self._original]
         if missing:
             return [self._event(t, "refused", MIXER, None, None, (
-                f"mixing entry for motors {motors} not sent: the autopilot never reported "
-                f"{missing[0]} ({self._reads.get(missing[0], 0)} PARAM_REQUEST_READs): no "
-                "ftc_mixer.lua answering, ArduPilot's own mixer flies on"),
+                f"mixing entry for motors {motors} not sent: {self._unreported(missing[0])}: "
+                "no ftc_mixer.lua answering, ArduPilot's own mixer flies on"),
                 f"MIX {_motor_list(motors)}: no script", fault="motor")]
         self._writes = [w for w in self._writes if w.name != MIX_PARAM]   # the newer wins
-        self._writes.append(_ParamWrite(MIXER, MIX_PARAM, float(mask)))
+        self._writes.append(self._write(MIXER, MIX_PARAM, float(mask)))
         self._changed.add(MIX_PARAM)
         self._mix = _MixerRequest(entry, mask, t)
         return []
@@ -286,28 +326,55 @@ class AutopilotRecovery:
         episode = self.episode
         if episode is None or CORRECT not in episode.actions or not self._offsets:
             return np.zeros(2)
-        return self._offsets[-1][1] - episode.baseline
+        return episode.weight * (self._offsets[-1][1] - episode.baseline)
 
     def blind(self, t: float) -> str | None:
         """Why the corrected targets cannot be trusted (module docstring), or None."""
         episode = self.episode
         if episode is None or CORRECT not in episode.actions:
             return None
-        if self._nav is None or t - self._nav_t > self.config.nav_timeout_s:
-            age = "never" if self._nav is None else f"{t - self._nav_t:.2f} s ago"
-            return (f"ArduPilot's estimate (LOCAL_POSITION_NED) last received {age} "
-                    f"(limit {self.config.nav_timeout_s:g} s) while correcting its targets")
+        stale = self._nav_stale(t)
+        if stale is not None:
+            return f"ArduPilot's estimate (LOCAL_POSITION_NED) {stale} while correcting its targets"
         size = float(np.linalg.norm(self.correction()))
         if size > self.config.max_correction_m:
             return (f"ArduPilot's estimate is {size:.1f} m off ours (limit "
                     f"{self.config.max_correction_m:g} m): its targets cannot be corrected")
         return None
 
-    def undo(self) -> list[Command]:
+    def undo(self) -> list[ParamSet]:
         """PARAM_SETs putting back every parameter still changed, to their values at the
-        start (the run loop re-sends each until ArduPilot echoes it:
-        ``companion/app/session.py`` ``_put_back``)."""
+        start (:meth:`put_back` sends them until echoed)."""
         return [ParamSet(name, self._original[name], True) for name in sorted(self._changed)]
+
+    def put_back(self, t: float, params: Mapping[str, float], *,
+                 final: bool = False) -> tuple[list[Command], list[Event]]:
+        """After the run's last step (the run loop calls it until :attr:`putting_back` is
+        False, polling the link in between): the first call replaces whatever is still being
+        set with :meth:`undo`'s PARAM_SETs, each then re-sent every :data:`UNDO_RETRY_S` until
+        its echo shows the value, for :data:`UNDO_CONFIRM_S`; one never echoed is a
+        ``refused`` event naming the parameter and the value ArduPilot was last seen to hold
+        (it keeps it in its EEPROM: the operator must set it). ``final`` (the link closed, or
+        the wall-clock bound passed): each one not yet echoed is sent once more and refused."""
+        if not self._putting_back:
+            self._putting_back = True
+            self._mix = None
+            attempts = round(UNDO_CONFIRM_S / UNDO_RETRY_S)
+            self._writes = [_ParamWrite(PUT_BACK, c.name, c.value, UNDO_RETRY_S, attempts)
+                            for c in self.undo()]
+        events: list[Event] = []
+        if not final:
+            return self._write_params(t, params, events), events
+        left = [w for w in self._writes if not _echoed(params.get(w.name), w.value)]
+        self._changed.difference_update(w.name for w in self._writes if w not in left)
+        self._writes = []
+        return ([ParamSet(w.name, w.value, True) for w in left],
+                [self._refusal(t, w, params) for w in left])
+
+    @property
+    def putting_back(self) -> bool:
+        """Whether :meth:`put_back` still waits for an echo."""
+        return self._putting_back and bool(self._writes)
 
     # --- inside ----------------------------------------------------------------------------
     def _read_params(self, t: float, params: Mapping[str, float]) -> list[Command]:
@@ -315,20 +382,41 @@ class AutopilotRecovery:
         out: list[Command] = []
         due = t - self._last_read_s >= self.config.retry_s
         for name in self._needed:
-            if name in params:
-                self._original.setdefault(name, params[name])
-            elif due and self._reads.get(name, 0) < self.config.max_attempts:
+            if name in params and name not in self._original:
+                why = param_refusal(params[name], *PARAM_RANGES[name], True)
+                if why is None:
+                    self._original[name] = params[name]
+                else:                    # a hostile value: asked again, never put back
+                    self._hostile[name] = why
+            if (name not in self._original and due
+                    and self._reads.get(name, 0) < self.config.max_attempts):
                 self._reads[name] = self._reads.get(name, 0) + 1
                 out.append(ParamRead(name))
         if out:
             self._last_read_s = t
         return out
 
+    def _unreported(self, name: str) -> str:
+        """Why ``name`` has no value read at the start: never reported, or not sanely."""
+        reads = f"{self._reads.get(name, 0)} PARAM_REQUEST_READs"
+        if name in self._hostile:
+            return f"the autopilot reported {name} = {self._hostile[name]} ({reads})"
+        return f"the autopilot never reported {name} ({reads})"
+
+    def _nav_stale(self, t: float) -> str | None:
+        """Why ArduPilot's estimate cannot be used at ``t`` — never received, or stale on the
+        link's watchdog (``nav1``) — or None."""
+        if self._nav is None:
+            return "never received"
+        dog = self._watchdog
+        if dog is not None and dog.overdue([NAV_STREAM], t, unseen=True):
+            return f"stale ({dog.describe(NAV_STREAM, t)})"
+        return None
+
     def _note_offset(self, output: PerceptionOutput) -> None:
-        """Keep nav − voted (NE) over the last baseline_s, while the nav sample is fresh."""
+        """Keep nav − voted (NE) over the last baseline_s (called while nav is fresh)."""
         nav = self._nav
-        if nav is None or output.t - self._nav_t > self.config.nav_timeout_s:
-            return
+        assert nav is not None
         self._offsets.append((output.t, np.asarray(nav.position_ned[:2]) - output.pose[:2]))
         while self._offsets[0][0] < output.t - self.config.baseline_s:
             self._offsets.popleft()
@@ -354,14 +442,13 @@ class AutopilotRecovery:
     def _set(self, t: float, action: str, sensor: str, branch: str | None,
              values: Mapping[str, float], detail: str, notice: str) -> Event:
         """``recovered`` and the PARAM_SETs of ``values``, or ``refused`` naming the first
-        parameter the autopilot never reported."""
+        parameter the autopilot never reported (sanely)."""
         missing = [n for n in values if n not in self._original]
         if missing:
             return self._event(t, "refused", action, sensor, branch, (
-                f"{action} not sent: the autopilot never reported {missing[0]} "
-                f"({self._reads.get(missing[0], 0)} PARAM_REQUEST_READs)"),
+                f"{action} not sent: {self._unreported(missing[0])}"),
                 f"{sensor.upper()}: no {missing[0]}, not sent")
-        self._writes += [_ParamWrite(action, n, v) for n, v in values.items()]
+        self._writes += [self._write(action, n, v) for n, v in values.items()]
         self._changed.update(values)
         return self._event(t, "recovered", action, sensor, branch, detail, notice)
 
@@ -381,7 +468,7 @@ class AutopilotRecovery:
                 episode.actions.append(SWITCH)
             events.append(switch)
         when = self.config.correct_targets
-        if self.steers_targets and (when == "always" or (
+        if self.steers_targets and (when in ("always", "until_settled") or (
                 when == "when_not_switched" and SWITCH not in episode.actions)):
             if self._nav is None:
                 events.append(self._event(t, "refused", CORRECT, sensor, event.branch,
@@ -406,7 +493,7 @@ class AutopilotRecovery:
         sensor, branch, events = episode.sensor, episode.branch, []
         if SWITCH in episode.actions:
             back = {n: self._original[n] for n in GPS_PARAMS}
-            self._writes += [_ParamWrite(SWITCH, n, v) for n, v in back.items()]
+            self._writes += [self._write(SWITCH, n, v) for n, v in back.items()]
             self._changed.difference_update(back)
             events.append(self._event(t, "restored", SWITCH, sensor, branch, (
                 f"{sensor} healthy again (perception restored it): PARAM_SET GPS_AUTO_SWITCH="
@@ -420,26 +507,69 @@ class AutopilotRecovery:
         self.episode = None
         return events
 
+    def _settle(self, t: float, params: Mapping[str, float]) -> list[Event]:
+        """``until_settled``: note when the switch's PARAM_SETs are all echoed (EKF3 resets
+        its position onto the healthy receiver at its next GPS fusion), hold the correction
+        ``settle_s`` more, fade it out over ``fade_s``, then a ``restored`` event."""
+        episode = self.episode
+        if (episode is None or self.config.correct_targets != "until_settled"
+                or SWITCH not in episode.actions or CORRECT not in episode.actions):
+            return []
+        if episode.switched_s is None:
+            healthy = float(1 - RECEIVERS[episode.sensor])
+            if (any(w.action == SWITCH for w in self._writes)
+                    or params.get("GPS_PRIMARY") != healthy):   # pending, or refused
+                return []
+            episode.switched_s = t
+        since = t - episode.switched_s - self.config.settle_s
+        episode.weight = (1.0 if since <= 0.0 else 0.0 if since >= self.config.fade_s
+                          else 1.0 - since / self.config.fade_s)
+        if episode.weight > 0.0:
+            return []
+        episode.actions.remove(CORRECT)
+        return [self._event(t, "restored", CORRECT, episode.sensor, episode.branch, (
+            f"ArduPilot on the healthy receiver {t - episode.switched_s:.2f} s since the "
+            "switch was echoed: targets no longer corrected"),
+            f"{episode.sensor.upper()}: EKF settled, targets as is")]
+
+    def _write(self, action: str, name: str, value: float) -> _ParamWrite:
+        """A PARAM_SET of ``action`` in flight: ``retry_s``, ``max_attempts`` of the config."""
+        return _ParamWrite(action, name, value, self.config.retry_s, self.config.max_attempts)
+
     def _write_params(self, t: float, params: Mapping[str, float],
                       events: list[Event]) -> list[Command]:
-        """Re-send each pending PARAM_SET until echoed; give up (refused) after max_attempts."""
+        """The one PARAM_SET driver (in flight and :meth:`put_back`): re-send each pending
+        write every ``retry_s`` of its own until echoed; after its ``max_attempts``,
+        ``refused``."""
         out: list[Command] = []
         pending = []
         for write in self._writes:
-            if write.attempts and params.get(write.name) == write.value:
+            if write.attempts and _echoed(params.get(write.name), write.value):
+                if write.action == PUT_BACK:
+                    self._changed.discard(write.name)
                 continue
-            if t - write.last_s >= self.config.retry_s:
-                if write.attempts >= self.config.max_attempts:
-                    events.append(self._event(t, "refused", write.action, None, None, (
-                        f"PARAM_SET {write.name}={write.value:g}: no PARAM_VALUE echo after "
-                        f"{write.attempts} attempts"), f"{write.name} not set"))
+            if t >= write.due_s:
+                if write.attempts >= write.max_attempts:
+                    events.append(self._refusal(t, write, params))
                     continue
+                write.due_s = (t if write.attempts == 0 else write.due_s) + write.retry_s
                 write.attempts += 1
-                write.last_s = t
                 out.append(ParamSet(write.name, write.value, True))
             pending.append(write)
         self._writes = pending
         return out
+
+    def _refusal(self, t: float, write: _ParamWrite, params: Mapping[str, float]) -> Event:
+        """The ``refused`` event of a PARAM_SET never echoed."""
+        if write.action != PUT_BACK:
+            return self._event(t, "refused", write.action, None, None, (
+                f"PARAM_SET {write.name}={write.value:g}: no PARAM_VALUE echo after "
+                f"{write.attempts} attempts"), f"{write.name} not set")
+        seen = params.get(write.name)
+        return self._event(t, "refused", PUT_BACK, None, None, (
+            f"{write.name} not put back to {write.value:g}: no echo in {UNDO_CONFIRM_S:g} s "
+            f"(last seen {'never' if seen is None else f'{seen:g}'}); ArduPilot keeps it in "
+            "its EEPROM: set it by hand"), f"{write.name} not put back", parameter=write.name)
 
     def _confirm_mixer(self, t: float, params: Mapping[str, float],
                        events: list[Event]) -> list[Command]:
@@ -451,34 +581,44 @@ class AutopilotRecovery:
         if params.get(MIX_PARAM) != request.mask:   # its PARAM_SET was refused (no echo)
             self._mix = None
             return []
-        assert self._servo_map is not None
         motors = sorted(request.entry.failed)
-        servos = [self._servo_map.channels[m - 1] for m in motors]
         if params.get(LOADED_PARAM) == request.mask:
             self._mix = None
             entry = request.entry
-            events.append(self._event(t, "recovered", MIXER, None, None, (
+            events.append(self._mixer_event(t, "recovered", request, (
                 f"ArduPilot's mixer on the table entry for failed motors {motors} (SERVO "
-                f"{servos}, class {entry.symmetry_class}, "
+                f"{self._servos(motors)}, class {entry.symmetry_class}, "
                 f"{'controllable' if entry.controllable else 'not controllable in every axis'}"
                 f"): PARAM_SET {MIX_PARAM}=0x{request.mask:02X}, {LOADED_PARAM} echoed it "
-                f"{t - request.since:.2f} s after the request"),
-                f"MIX {_motor_list(motors)} loaded", fault="motor",
-                mask=request.mask, motors=motors, servos=servos))
+                f"{t - request.since:.2f} s after the request"), "loaded"))
             return []
         if t - request.since > self.config.confirm_timeout_s:
             self._mix = None
-            events.append(self._event(t, "refused", MIXER, None, None, (
+            events.append(self._mixer_event(t, "refused", request, (
                 f"{LOADED_PARAM} still {params.get(LOADED_PARAM)} "
                 f"{self.config.confirm_timeout_s:g} s after PARAM_SET {MIX_PARAM}="
                 f"0x{request.mask:02X}: the script did not load the entry for motors {motors}"),
-                f"MIX {_motor_list(motors)} not loaded", fault="motor",
-                mask=request.mask, motors=motors, servos=servos))
+                "not loaded"))
             return []
         if t - request.last_read_s < self.config.confirm_s:
             return []
         request.last_read_s = t
         return [ParamRead(LOADED_PARAM)]
+
+    def _mixer_event(self, t: float, kind: str, request: _MixerRequest, detail: str,
+                     outcome: str) -> Event:
+        """The ``recovered`` / ``refused`` event of a mixer request: ``detail``, the notice
+        ``MIX off 1,8 <outcome>``, and the request's mask, our motors and their ArduPilot
+        outputs in ``extra``."""
+        motors = sorted(request.entry.failed)
+        return self._event(t, kind, MIXER, None, None, detail,
+                           f"MIX {_motor_list(motors)} {outcome}", fault="motor",
+                           mask=request.mask, motors=motors, servos=self._servos(motors))
+
+    def _servos(self, motors: Sequence[int]) -> list[int]:
+        """ArduPilot's SERVOn outputs of our motors (1-based)."""
+        assert self._servo_map is not None
+        return [self._servo_map.channels[m - 1] for m in motors]
 
     @staticmethod
     def _event(t: float, kind: str, action: str, sensor: str | None, branch: str | None,
@@ -486,6 +626,11 @@ class AutopilotRecovery:
         return Event(round(t, 4), kind, branch=branch, fault=fault, sensor=sensor,
                      detail=detail, extra={"action": action, "mechanism": MECHANISM[action],
                                            "notice": notice, **extra})
+
+
+def _echoed(seen: float | None, value: float) -> bool:
+    """Whether a PARAM_VALUE ``seen`` shows ``value`` (float32 on the wire)."""
+    return seen is not None and math.isclose(seen, value, rel_tol=1e-6, abs_tol=1e-6)
 
 
 def _motor_list(motors: Sequence[int]) -> str:

@@ -31,6 +31,11 @@ GPS_PRIMARY onto the healthy one, or the position targets corrected by ArduPilot
 (LOCAL_POSITION_NED) where that switch is refused; a faulty IMU: INS_USE(2) = 0 — with their
 ``recovered`` / ``restored`` / ``refused`` events; while it corrects targets, a stale
 LOCAL_POSITION_NED or an implausible correction is flying blind (``fallback`` naming ``nav1``).
+Whether LOCAL_POSITION_NED is fresh — for arming, the take-off point, the climb and the
+corrected targets — is the link watchdog's ``nav1`` (its freshness limit,
+``configs/link/default.toml``). The parameters the core reads from the wire (COMPASS_DEC,
+GUID_OPTIONS: :data:`PARAM_LIMITS`) are used only when finite and in range; a hostile value is a
+``refused`` event, counted in ``summary.json`` ``link.params_refused``, and treated as no answer.
 
 Faults: the scenario's companion-side faults act from τ = their start — sensor faults on the
 received samples (:class:`~companion.faults.reception.ReceptionFaults`), covariance faults
@@ -99,7 +104,7 @@ from companion.link.ardupilot import AutopilotState
 from companion.link.commands import (
     COPTER_MODES, Arm, Command, ParamRead, ParamSet, PositionTarget, SetMode, Takeoff,
 )
-from companion.link.validate import Watchdog
+from companion.link.validate import NAV_STREAM, Watchdog, param_refusal
 from companion.model.geodesy import GeodeticOrigin
 from companion.model.params import VehicleParams
 from companion.samples import GpsSample, MagSample, NavSample, Sample
@@ -107,14 +112,16 @@ from companion.samples import GpsSample, MagSample, NavSample, Sample
 
 #: GUID_OPTIONS bit 3: SET_ATTITUDE_TARGET's thrust field is thrust, not a climb rate
 GUID_OPTION_THRUST = 1 << 3
+#: the parameters the core reads from the autopilot → (lowest, highest, integer-valued): a
+#: PARAM_VALUE is any float32 on the wire (NaN, 1e30); a value outside is refused
+#: (:meth:`Companion._param`). COMPASS_DEC is radians (AP_Compass: ±π); GUID_OPTIONS a bitmask.
+PARAM_LIMITS = {"COMPASS_DEC": (-math.pi, math.pi, False),
+                "GUID_OPTIONS": (0.0, 65535.0, True)}
 #: the targets of covariance (software) faults
 _ESTIMATORS = FILTERS
 #: streams excused while they have never been read during the climb: rangefinders read nothing
 #: below their minimum range
 _CLIMB_EXCUSED = ("lidar1", "lidar2")
-#: ArduPilot's estimate (LOCAL_POSITION_NED, requested at 25 Hz) older than this is not used
-#: for the take-off point or the climb (s)
-NAV_FRESH_S = 1.0
 
 
 class Phase(Enum):
@@ -227,10 +234,13 @@ class Companion:
         self._declination_asked: float | None = None   # when COMPASS_DEC was first asked for
         self._mag: MagSample | None = None
         self._sample_clock = 0.0               # latest sample time (the autopilot's clock)
-        self._nav: tuple[float, np.ndarray] | None = None   # (received t, LOCAL_POSITION_NED)
+        self._nav: np.ndarray | None = None   # ArduPilot's latest LOCAL_POSITION_NED (m)
         #: the take-off point in the NED frame (m): the trajectory is flown about it
         self.anchor_ned = np.zeros(3)
         self._params: Mapping[str, float] = {}
+        #: parameter → how many distinct values of it the core refused (PARAM_LIMITS)
+        self.params_refused: dict[str, int] = {}
+        self._refused_value: dict[str, str] = {}   # parameter → the latest refused, as text
 
     # --- the step -----------------------------------------------------------------------------
     def step(self, samples: Sequence[Sample], t: float, autopilot: AutopilotState | None,
@@ -264,7 +274,7 @@ class Companion:
             self._sample_clock = max(self._sample_clock, max(s.t for s in samples))
             nav = [s for s in samples if isinstance(s, NavSample)]
             if nav:
-                self._nav = (t, np.asarray(nav[-1].position_ned, dtype=float))
+                self._nav = np.asarray(nav[-1].position_ned, dtype=float)
         samples = self._received(samples)
         if self.perception is None and not self._start_perception(samples, t, result):
             return result
@@ -278,7 +288,7 @@ class Companion:
                 self._record(result, event)
         if self.autopilot_recovery is not None:
             commands, events = self.autopilot_recovery.step(t, samples, result.outputs,
-                                                            self._params)
+                                                            self._params, watchdog=watchdog)
             result.commands += commands
             for event in events:
                 self._record(result, event)
@@ -356,11 +366,12 @@ class Companion:
         (COMPASS_AUTODEC 1, its default) sets it from its first GPS position — ArduCopter 4.7
         SITL answers 0.0 at boot and 0.2234 rad (12.8°, its home's declination) seconds later;
         read at boot, it left our heading 12.8° off ArduPilot's. After ``param_wait_s`` from
-        the first request without an answer, the constructor's declination is used."""
+        the first request without an answer, the constructor's declination is used; a
+        hostile answer (non-finite, beyond ±π: :meth:`_param`) is no answer."""
         self._mag = self._mag or next((s for s in samples if isinstance(s, MagSample)
                                        and s.instance == 0), None)
         gps = next((s for s in samples if isinstance(s, GpsSample) and s.instance == 0), None)
-        declination = self._params.get("COMPASS_DEC")
+        declination = self._param("COMPASS_DEC", t, result)
         origin = self._origin
         if origin is not None and declination is None:
             self._declination_asked = (t if self._declination_asked is None
@@ -433,7 +444,7 @@ class Companion:
             self.perception.monitoring = (autopilot.armed
                                           and -pose[2] >= cfg.monitor_altitude_m)
         elif phase is Phase.PARAMS:
-            options = self._params.get("GUID_OPTIONS")
+            options = self._param("GUID_OPTIONS", t, result)
             if options is None:
                 self._retry(result, t, "read", ParamRead("GUID_OPTIONS"))
             elif int(options) & GUID_OPTION_THRUST:
@@ -512,11 +523,13 @@ class Companion:
         return float(pose[2] if nav is None else nav[2])
 
     def _fresh_nav(self, t: float) -> np.ndarray | None:
-        """ArduPilot's latest LOCAL_POSITION_NED position (m) if it arrived within
-        :data:`NAV_FRESH_S` of run time ``t``, else None."""
-        if self._nav is None or t - self._nav[0] > NAV_FRESH_S:
+        """ArduPilot's latest LOCAL_POSITION_NED position (m) while the link's watchdog has it
+        fresh at run time ``t`` (``nav1`` within its limit, ``configs/link/default.toml``;
+        without a watchdog, no freshness checks), else None."""
+        dog = self._watchdog
+        if self._nav is None or (dog is not None and dog.overdue([NAV_STREAM], t, unseen=True)):
             return None
-        return self._nav[1]
+        return self._nav
 
     def _fly(self, t: float, reference: Reference, result: StepResult) -> None:
         reference = replace(reference, position_ned=reference.position_ned + self.anchor_ned)
@@ -576,8 +589,10 @@ class Companion:
         stale = [f"not arming: {self._watchdog.describe(s, t)}"
                  for s in self._stale(t, excused=_CLIMB_EXCUSED)]
         if self._fresh_nav(t) is None:    # the take-off point (_anchor) would be unknown
-            stale.append(f"not arming: no LOCAL_POSITION_NED in the last {NAV_FRESH_S:g} s "
-                         "(ArduPilot's position: the take-off point)")
+            why = ("none received" if self._watchdog is None
+                   else self._watchdog.describe(NAV_STREAM, t))
+            stale.append(f"not arming: LOCAL_POSITION_NED {why} (ArduPilot's position: the "
+                         "take-off point)")
         return stale
 
     def _stale(self, t: float, excused: Sequence[str]) -> list[str]:
@@ -601,6 +616,25 @@ class Companion:
         return t - self._alarm_since >= self.config.unusable_after_s
 
     # --- helpers ------------------------------------------------------------------------------
+    def _param(self, name: str, t: float, result: StepResult) -> float | None:
+        """The autopilot's ``name`` if it reported a value inside :data:`PARAM_LIMITS`, else
+        None (as if unanswered: asked again). Each new refused value is a ``refused`` event
+        naming the parameter, the value and the range, counted in :attr:`params_refused`."""
+        value = self._params.get(name)
+        if value is None:
+            return None
+        why = param_refusal(value, *PARAM_LIMITS[name])
+        if why is None:
+            return value
+        text = f"{value:g}"
+        if self._refused_value.get(name) != text:
+            self._refused_value[name] = text
+            self.params_refused[name] = self.params_refused.get(name, 0) + 1
+            self._record(result, Event(round(t, 4), "refused", detail=(
+                f"{name} from the autopilot refused: {why}; not used"),
+                extra={"parameter": name, "value": text}))
+        return None
+
     def _retry(self, result: StepResult, t: float, key: str, command: Command,
                period: float | None = None) -> None:
         if t - self._last_sent.get(key, -math.inf) >= (period or self.config.retry_s):

@@ -50,6 +50,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from companion.app.autopilot_recovery import UNDO_CONFIRM_S
 from companion.app.core import Companion, Phase, StepResult
 from companion.app.notices import OperatorNotices
 from companion.app.run_dir import RunDirectory, perception_row
@@ -127,50 +128,30 @@ def fly(session: FlightSession, parts: LoopParts) -> float:
     return t
 
 
-#: how long the end of a run waits (s, on the run clock and on the wall clock, whichever ends
-#: first: a lost autopilot's clock stands still) for ArduPilot to echo the parameters the
-#: recovery layer puts back, re-sending the ones not yet echoed every UNDO_RETRY_S
-UNDO_CONFIRM_S = 3.0
-UNDO_RETRY_S = 0.5
-
-
 def _put_back(session: FlightSession, parts: LoopParts, t: float) -> float:
-    """Put back every parameter the recovery layer still has changed
-    (:meth:`~companion.app.autopilot_recovery.AutopilotRecovery.undo`): PARAM_SET, re-sent
-    until its PARAM_VALUE echo shows the original value, for at most :data:`UNDO_CONFIRM_S`
-    (the loop's ``between`` keeps a lockstep vehicle stepping). Each one never echoed is a
-    ``refused`` event naming the parameter and the value ArduPilot was last seen to hold: it
-    keeps it in its EEPROM, the operator must set it. Returns the run time at the end."""
+    """After the last tick: drive the recovery layer's put-back
+    (:meth:`~companion.app.autopilot_recovery.AutopilotRecovery.put_back`, which owns the
+    PARAM_SETs, their echoes and the ``refused`` events) — polling the link between calls (the
+    loop's ``between`` keeps a lockstep vehicle stepping), for at most
+    :data:`~companion.app.autopilot_recovery.UNDO_CONFIRM_S` of wall time too (a lost
+    autopilot's clock stands still); a closed link gets one last try (a half-closed one may
+    pass it). Its events are recorded and sent as notices. Returns the run time at the end."""
     link = session.link
     recovery = session.core.autopilot_recovery
     assert recovery is not None
-    pending = {command.name: command for command in recovery.undo()}
-    wall_end, t_end, resend = time.monotonic() + UNDO_CONFIRM_S, t + UNDO_CONFIRM_S, -math.inf
-    while pending and link.closed is None and t < t_end and time.monotonic() < wall_end:
-        if t >= resend:
-            for command in pending.values():
-                link.send_command(command)
-            resend = t + UNDO_RETRY_S
+    wall_end = time.monotonic() + UNDO_CONFIRM_S
+    while True:
+        final = link.closed is not None or time.monotonic() >= wall_end
+        commands, events = recovery.put_back(t, link.params, final=final)
+        for command in commands + session.notices.step(events, t):
+            link.send_command(command)
+        for event in events:
+            session.record(event)
+        if final or not recovery.putting_back:
+            return t
         parts.between()
         t = parts.clock()
         link.poll(t)
-        pending = {name: command for name, command in pending.items()
-                   if not _echoed(link.params.get(name), command.value)}
-    if pending and link.closed is not None:         # still try: a half-closed link may pass it
-        for command in pending.values():
-            link.send_command(command)
-    for name, command in pending.items():
-        seen = link.params.get(name)
-        session.record(Event(round(t, 4), "refused", detail=(
-            f"{name} not put back to {command.value:g}: no echo in {UNDO_CONFIRM_S:g} s "
-            f"(last seen {'never' if seen is None else f'{seen:g}'}); ArduPilot keeps it in "
-            "its EEPROM: set it by hand"), extra={"action": "put_back", "parameter": name}))
-    return t
-
-
-def _echoed(seen: float | None, value: float) -> bool:
-    """Whether a PARAM_VALUE ``seen`` shows ``value`` (float32 on the wire)."""
-    return seen is not None and math.isclose(seen, value, rel_tol=1e-6, abs_tol=1e-6)
 
 
 def simstate_truth(link: ArduPilotLink) -> Truth:
@@ -315,6 +296,7 @@ class FlightSession:
                    "outcome": outcome(core, landed), "waiting_for": core.waiting_for,
                    "link": {"rejected": link.rejected, "refused_streams": link.refused,
                             "origin_refused": link.origin_refused, "closed": link.closed,
+                            "params_refused": core.params_refused,
                             "bad_frames": link.stats.bad_frames, "signed": link.signing},
                    "perception_rejected_samples": (core.perception.rejected
                                                    if core.perception else 0),

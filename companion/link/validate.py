@@ -2,7 +2,8 @@
 
 This module owns the plausibility ("likelihood") checks of single samples
 (:class:`SampleValidator`, one per sensor stream, and :class:`StreamValidators`, the set of
-them), their limits (:class:`Limits`), the check of the NED origin (:func:`origin_refusal`),
+them), their limits (:class:`Limits`), the check of the NED origin (:func:`origin_refusal`) and of a
+parameter's reported value (:func:`param_refusal`),
 the freshness contract (:class:`Freshness`, ``configs/link/default.toml``) and the temporal
 watchdog that enforces it (:class:`Watchdog`). A sample is rejected, and counted under the
 first reason that applies, when:
@@ -62,6 +63,9 @@ REASONS = (NAN, NO_FIX, RANGE, CLOCK, DUPLICATE, BACKWARDS)
 ORIGIN = "origin"          # the pseudo-stream under which refused origins are counted
 #: perception's inputs: the streams every controller's flight depends on
 FLIGHT_STREAMS = ("imu1", "imu2", "gps1", "gps2", "mag1", "mag2", "lidar1", "lidar2")
+#: ArduPilot's estimate (LOCAL_POSITION_NED): its freshness is asked of the watchdog by the
+#: core (arming, the take-off point) and the recovery layer (corrected targets)
+NAV_STREAM = "nav1"
 _STREAM_NAME = r"^(imu|gps|mag|lidar|baro|esc|nav)[1-9]$|^motors$"
 _STREAM_PREFIX = {ImuSample: "imu", GpsSample: "gps", MagSample: "mag", RangeSample: "lidar",
                   BaroSample: "baro", EscSample: "esc", NavSample: "nav"}
@@ -132,6 +136,14 @@ def load_freshness(path: str | Path | None = None) -> Freshness:
     table.finish()
     root.finish()
     return freshness
+
+
+def param_refusal(value: float, low: float, high: float, integral: bool) -> str | None:
+    """Why a parameter's PARAM_VALUE (any float32 on the wire: NaN, 1e30) cannot be used as a
+    value in [``low``, ``high``] (an integer when ``integral``), or None when it can."""
+    if math.isfinite(value) and low <= value <= high and (not integral or value == int(value)):
+        return None
+    return f"{value:g} is not {'an integer' if integral else 'a number'} in [{low:g}, {high:g}]"
 
 
 def origin_refusal(origin: GeodeticOrigin, limits: Limits) -> tuple[str, str] | None:

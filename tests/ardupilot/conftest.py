@@ -475,15 +475,16 @@ def _killed_at_the_end() -> Iterator[list[ArduCopter]]:
             copter.kill()
 
 
-#: every SIM_* fault a test of this tier sets, and its fault-free value, and the GPS selection
-#: the recovery layer changes, with ArduCopter's defaults (reset after each test that touched
-#: them: a test that fails half-way must not leave the next one on GPS2)
+#: every SIM_* fault a test of this tier sets and its fault-free value, and every parameter the
+#: recovery layer changes (GPS selection, IMU use, EKF3 height source, mixer) with ArduCopter's
+#: default (reset after each test that touched them: a test that fails half-way must not leave
+#: the next one on GPS2)
 FAULT_FREE = {"SIM_GPS1_GLTCH_X": 0.0, "SIM_GPS1_GLTCH_Y": 0.0, "SIM_GPS2_GLTCH_X": 0.0,
               "SIM_GPS2_GLTCH_Y": 0.0, "SIM_GYR_FAIL_MSK": 0.0, "SIM_ENGINE_FAIL": 0.0,
               "SIM_ENGINE_MUL": 1.0, "SIM_WIND_SPD": 0.0, "SIM_WIND_TURB": 0.0,
               "SIM_WIND_DIR": 180.0, "SIM_WIND_T": 0.0,
               "GPS_AUTO_SWITCH": 1.0, "GPS_PRIMARY": 0.0, "INS_USE": 1.0, "INS_USE2": 1.0,
-              "FTC_MIX": 0.0}
+              "FTC_MIX": 0.0, "EK3_SRC1_POSZ": 1.0, "SIM_SONAR_POS_Z": 0.0}
 
 
 def _on_the_ground(holder: list[ArduCopter], model: str, speedup: float | None = None,

@@ -21,8 +21,10 @@ import sys
 from pathlib import Path
 
 import pytest
+from pymavlink import mavutil
 
 from companion.app.live import run_live
+from companion.faults import Fault
 from tests.integration.conftest import kill_group
 from tests.integration.test_conformance import Shell
 
@@ -31,11 +33,18 @@ from .test_flights import _glitch_params, _report, _scenario
 
 GLITCH_AT_S, GLITCH_FOR_S = 4.0, 8.0
 #: |truth − reference| the aircraft must stay within, throughout the mission, in a GPS glitch
-#: flight (m): a third of the 3.38 m without the recovery layer. The issue's 0.5 m is met in
-#: most runs but not reliably: 0.24 / 0.25 / 0.51 m (GPS1 3 m, the peak ~2.1 s after the
-#: glitch while EKF3 settles on GPS2) and 0.08 / 0.08 / 0.58 m (GPS2 5 m) in tier runs
-#: (README.md)
+#: flight with ``controller = "ardupilot"`` (m): a third of the 3.38 m without the recovery
+#: layer. Issue 14's 0.5 m holds in 11 of 12 flights whose companion was not starved of CPU
+#: (the twelfth 0.52 m, GPS1 3 m in a whole-tier run; GPS1 3 m: 0.15–0.24 m, the peak ≈ 2.1 s after the glitch — EKF3's velocity, pulled by the glitch
+#: until the switch, is not reset with its position; GPS1 7 m: 0.10–0.12 m; GPS2 5 m:
+#: 0.10 m), not in all: 0.66 m (GPS1 3 m, set-points 0.94 s apart) and 2.73 m (GPS2, 2.16 s
+#: apart) on the loaded 2-core machine, the ``starved`` of the MEASURED line (README.md)
 GLITCH_LIMIT_M = 1.0
+#: ... from the glitch to 3 s after it, ``obs_sta`` in wind (0.39 m measured in one run)
+OBS_STA_WINDOW_LIMIT_M = 1.0
+#: the companion's set-points are due every 0.04 s of autopilot time: a wall-clock gap between
+#: two beyond this (s) means it was starved of CPU (reported with every tracking number)
+STARVED_S = 0.15
 #: ... in the frozen-gyro flight (0.09–0.10 m measured)
 TRACKING_LIMIT_M = 0.5
 
@@ -48,6 +57,26 @@ def _tracking(run: Path) -> list[tuple[float, float]]:
             out.append((float(row["t"]), math.hypot(float(row["truth_x"]) - float(row["ref_x"]),
                                                     float(row["truth_y"]) - float(row["ref_y"]))))
     return out
+
+
+def _setpoint_gap(run: Path) -> float:
+    """The longest wall-clock gap (s) between two consecutive set-points the companion sent
+    (flight.tlog: SET_POSITION_TARGET_LOCAL_NED / SET_ATTITUDE_TARGET; it sends them from the
+    end of the climb to the landing): beyond :data:`STARVED_S` its process was starved, and a
+    tracking error then says more about the machine than about the recovery."""
+    log = mavutil.mavlink_connection(str(run / "flight.tlog"))
+    stamps = []
+    while (msg := log.recv_match(type=["SET_POSITION_TARGET_LOCAL_NED",
+                                       "SET_ATTITUDE_TARGET"])) is not None:
+        stamps.append(msg._timestamp)
+    log.close()
+    return max((b - a for a, b in zip(stamps, stamps[1:])), default=0.0)
+
+
+def _starved(run: Path) -> dict[str, float | bool]:
+    """The :func:`_setpoint_gap` of a run and whether it was starved, for its MEASURED line."""
+    gap = _setpoint_gap(run)
+    return {"max_setpoint_gap_s": round(gap, 3), "starved": gap > STARVED_S}
 
 
 def _fly_glitch(copter, sim, tmp_path: Path, receiver: int, metres: float,
@@ -92,7 +121,8 @@ def test_gps1_glitch_the_aircraft_stays_on_the_reference(quad, tmp_path: Path,
     """SIM_GPS1_GLTCH ``metres`` NE for 8 s during the U-path: gps1 identified; ArduPilot is
     moved to GPS2 (GPS_PRIMARY 1 echoed on SERIAL1), its targets left alone; the truth stays
     within 1.0 m of the reference for the whole mission (GLITCH_LIMIT_M; without the recovery
-    layer, 3.38 m at 3 m);
+    layer, 3.38 m at 3 m; the issue's 0.5 m is reported: met in 11 of 12 flights whose
+    companion was not starved, 0.52 m in the twelfth);
     after the glitch ends the receiver is restored: GPS_PRIMARY back to 0 (echoed) before the
     mission ends; MAVProxy on SERIAL2 prints the companion's "FTC: GPS1 fault, on GPS2";
     landed."""
@@ -114,11 +144,12 @@ def test_gps1_glitch_the_aircraft_stays_on_the_reference(quad, tmp_path: Path,
             worst_at_s=round(worst_t - on_t, 2),
             rms_tracking_m=round(math.sqrt(sum(e * e for _, e in tracking) / len(tracking)), 3),
             actions={f"{k}:{a}": round(t - on_t, 2) for (k, a), t in actions.items()},
-            gps_primary_echoes=[(round(t - on_t, 2), v) for t, v in primary])
+            gps_primary_echoes=[(round(t - on_t, 2), v) for t, v in primary],
+            **_starved(tmp_path / "run"))
     assert ("recovered", "switch_receiver") in actions, events
     assert ("recovered", "correct_targets") not in actions, events
     assert any(v == 1.0 and t >= on_t for t, v in primary), primary
-    assert worst <= GLITCH_LIMIT_M, (worst_t - on_t, worst)
+    assert worst <= GLITCH_LIMIT_M, (worst_t - on_t, worst, _starved(tmp_path / "run"))
     assert actions.get(("restored", "switch_receiver"), -1.0) >= off_t, events
     assert any(v == 0.0 and t >= off_t for t, v in primary), primary
     assert summary["outcome"] == "landed"
@@ -126,8 +157,8 @@ def test_gps1_glitch_the_aircraft_stays_on_the_reference(quad, tmp_path: Path,
 
 def test_gps2_glitch_does_not_disturb_the_flight(quad, tmp_path: Path) -> None:
     """SIM_GPS2_GLTCH 5 m NE for 8 s (ArduPilot flies on GPS1): gps2 identified on B2, ArduPilot
-    pinned to GPS1 (GPS_PRIMARY 0); the truth stays within GLITCH_LIMIT_M of the reference;
-    landed."""
+    pinned to GPS1 (GPS_PRIMARY 0); the truth stays within GLITCH_LIMIT_M (1.0 m) of the
+    reference; landed."""
     copter, sim = quad
     summary, tracking, on_t, _, _ = _fly_glitch(copter, sim, tmp_path, 2, 5.0)
     events = summary["events"]
@@ -136,9 +167,10 @@ def test_gps2_glitch_does_not_disturb_the_flight(quad, tmp_path: Path) -> None:
     _report(test="recovery_gps2_5m", max_tracking_m=round(worst, 3),
             max_during_glitch_m=round(max(during), 3),
             identified=[(e["branch"], e["sensor"], round(e["t"] - on_t, 2)) for e in events
-                        if e["kind"] == "identified"])
+                        if e["kind"] == "identified"],
+            **_starved(tmp_path / "run"))
     assert any(e["kind"] == "identified" and e.get("sensor") == "gps2" for e in events), events
-    assert worst <= GLITCH_LIMIT_M, (worst_t - on_t, worst)
+    assert worst <= GLITCH_LIMIT_M, (worst_t - on_t, worst, _starved(tmp_path / "run"))
     assert summary["outcome"] == "landed"
 
 
@@ -163,12 +195,77 @@ def test_frozen_gyro1_makes_ardupilot_drop_imu1_until_the_run_ends(quad, tmp_pat
     worst = max(e for _, e in tracking)
     _report(test="recovery_gyro1_frozen", max_tracking_m=round(worst, 3),
             excluded_after_s=[round(e["t"] - on_t, 2) for e in excluded],
-            ins_use_echoes=[(round(t - on_t, 2), v) for t, v in use])
+            ins_use_echoes=[(round(t - on_t, 2), v) for t, v in use], **_starved(tmp_path / "run"))
     assert excluded and excluded[0]["kind"] == "recovered" and excluded[0]["sensor"] == "imu1"
     after = [v for t, v in use if t >= on_t]
     assert after[:1] == [0.0], use
     assert sim.wait(lambda: sim.echoes["INS_USE"][-1][1] == 1.0, 5.0), use
     assert worst <= TRACKING_LIMIT_M
+    assert result.summary["outcome"] == "landed"
+
+
+def record_altitude(sim) -> None:
+    """Have SERIAL1 keep SIM_STATE (10 Hz), the simulator's true altitude (SIMSTATE has none)."""
+    sim.keep.add("SIM_STATE")
+    sim.conn.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                   mavutil.mavlink.MAVLINK_MSG_ID_SIM_STATE, 100_000,
+                                   0, 0, 0, 0, 0)
+
+
+def altitude_departure(sim, clock: Mission, fault_s: float = GLITCH_AT_S,
+                       duration_s: float = 20.0) -> float:
+    """The true altitude's (SIM_STATE, :func:`record_altitude`, m) largest departure over the
+    mission (``duration_s``) from its mean over the mission's first ``fault_s`` − 0.5 s (the
+    U-path is flown at one altitude; the fault starts at ``fault_s``)."""
+    start = clock.phases["mission"] + (clock.offset or 0.0)          # boot s
+    alts = [(t - start, m.alt) for t, m in list(sim.messages) if m.get_type() == "SIM_STATE"
+            and 0.0 <= t - start <= duration_s]
+    before = [a for t, a in alts if t < fault_s - 0.5]
+    level = sum(before) / len(before)
+    return max(abs(a - level) for _, a in alts)
+
+
+#: the true altitude's departure allowed when EKF3's height source moves from a healthy
+#: rangefinder to the barometer (m): the action must not move the aircraft
+HEIGHT_SWITCH_LIMIT_M = 0.25
+
+
+def test_lidar1_identified_moves_ekf3_height_onto_the_barometer(quad, tmp_path: Path) -> None:
+    """EK3_SRC1_POSZ = 2 (EKF3's height from the rangefinder) set from SERIAL1 before the
+    flight; lidar1 reads 1 m short at the companion's reception from 4 s to 12 s of the U-path
+    (a companion-side fault: ArduPilot SITL has one rangefinder value for all its
+    rangefinders, so no SIM_SONAR_* fault can hit lidar1 alone). Pass: lidar1 identified, a
+    ``recovered`` height_source event, SERIAL1 echoes EK3_SRC1_POSZ = 1 after the fault and 2
+    again once the run ended (put back), the true altitude (SIM_STATE) within
+    HEIGHT_SWITCH_LIMIT_M of its level before the fault, landed."""
+    copter, sim = quad
+    record_altitude(sim)
+    sim.set("EK3_SRC1_POSZ", 2.0)
+    try:
+        clock = Mission(sim)
+        fault = Fault("lidar1", "offset", (-1.0,), start=GLITCH_AT_S,
+                      end=GLITCH_AT_S + GLITCH_FOR_S)
+        scenario = dataclasses.replace(_scenario("upath", max_false_alarms=10_000),
+                                       companion_faults=(fault,))
+        result = run_live(copter.url, scenario, tmp_path / "run", status=clock.status,
+                          max_duration_s=150.0)
+        on_t = clock.phases["mission"] + GLITCH_AT_S
+        events = result.summary["events"]
+        height = [e for e in events if e.get("action") == "height_source"]
+        posz = [(clock.run_time(t), v) for t, v in sim.echoes.get("EK3_SRC1_POSZ", [])]
+        put_back = sim.wait(lambda: sim.echoes["EK3_SRC1_POSZ"][-1][1] == 2.0, 5.0)
+        departure = altitude_departure(sim, clock)
+        _report(test="recovery_lidar1_posz2", altitude_departure_m=round(departure, 3),
+                height_source=[(e["kind"], round(e["t"] - on_t, 2)) for e in height],
+                posz_echoes=[(round(t - on_t, 2), v) for t, v in posz],
+                **_starved(tmp_path / "run"))
+    finally:
+        sim.set("EK3_SRC1_POSZ", 1.0)          # ArduCopter's default, for the next test
+    assert any(e["kind"] == "identified" and e.get("sensor") == "lidar1" for e in events), events
+    assert height and height[0]["kind"] == "recovered" and height[0]["sensor"] == "lidar1"
+    assert any(v == 1.0 and t >= on_t for t, v in posz), posz
+    assert put_back, posz
+    assert departure <= HEIGHT_SWITCH_LIMIT_M
     assert result.summary["outcome"] == "landed"
 
 
@@ -179,7 +276,7 @@ WIND = (("SIM_WIND_SPD", 5.0), ("SIM_WIND_DIR", 90.0), ("SIM_WIND_TURB", 1.0))
 def test_gps1_glitch_obs_sta_in_wind_stays_on_the_reference(quad, tmp_path: Path) -> None:
     """``controller = "obs_sta"`` (our law on the voted estimate through SET_ATTITUDE_TARGET)
     in SIM_WIND 5 m/s + 1 m/s turbulence, SIM_GPS1_GLTCH 3 m for 8 s: gps1 identified, no
-    fallback, the truth within 1.0 m (GLITCH_LIMIT_M) of the reference from the
+    fallback, the truth within 1.0 m (OBS_STA_WINDOW_LIMIT_M) of the reference from the
     glitch until 3 s after it ended (issue 14: 0.84 m before; measured 0.39 m); landed. The
     whole mission's maximum is reported, not
     asserted: 0.51–0.53 m in two tier runs, at the eastward leg into the wind after the glitch,
@@ -193,9 +290,9 @@ def test_gps1_glitch_obs_sta_in_wind_stays_on_the_reference(quad, tmp_path: Path
     _report(test="recovery_gps1_3m_obs_sta_wind", max_tracking_m=round(worst, 3),
             worst_at_s=round(worst_t - on_t, 2), max_glitch_window_m=round(max(glitch), 3),
             rms_tracking_m=round(math.sqrt(sum(e * e for _, e in tracking) / len(tracking)), 3),
-            voter_error_rms_m=summary["metrics"]["voter_error_rms_m"])
+            voter_error_rms_m=summary["metrics"]["voter_error_rms_m"], **_starved(tmp_path / "run"))
     events = summary["events"]
     assert any(e["kind"] == "identified" and e.get("sensor") == "gps1" for e in events), events
     assert not [e for e in events if e["kind"] == "fallback"], events
-    assert max(glitch) <= GLITCH_LIMIT_M, glitch
+    assert max(glitch) <= OBS_STA_WINDOW_LIMIT_M, glitch
     assert summary["outcome"] == "landed"

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import socket
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -317,6 +318,53 @@ def test_compass_declination_is_read_once_ardupilot_has_set_it(tmp_path) -> None
     result, link = fly(tmp_path, tamper, watch=watch)
     assert declination["rad"] == pytest.approx(0.3, abs=1e-6), declination
     assert result.summary["outcome"] == "landed"
+
+
+@pytest.mark.parametrize("hostile", [float("nan"), 1e30, -4.0], ids=["nan", "1e30", "-4rad"])
+def test_a_hostile_compass_declination_is_refused_and_never_used(tmp_path, hostile) -> None:
+    # Every PARAM_VALUE COMPASS_DEC says ``hostile`` (non-finite, or beyond ±π rad). Pass: it
+    # is not used — the perception starts with the run's own declination (the constructor's,
+    # the simulated site's) after the core's param_wait_s, its heading finite —, exactly one
+    # ``refused`` event naming COMPASS_DEC and the value, counted once under
+    # link.params_refused, and the flight lands. (Before: the value went straight into the
+    # compass heading, NaN or 1e30 rad.)
+    declination = {}
+
+    def tamper(tau, msg):
+        if msg.get_type() == "PARAM_VALUE" and msg.param_id.rstrip("\x00") == "COMPASS_DEC":
+            return changed(msg, param_value=hostile)
+        return msg
+
+    def watch(session) -> None:
+        if session.core.perception is not None and not declination:
+            declination["rad"] = session.core.perception.declination_rad
+            declination["own"] = session.core.declination_rad
+
+    result, _ = fly(tmp_path, tamper, watch=watch)
+    assert math.isfinite(declination["rad"]) and abs(declination["rad"]) <= math.pi
+    assert declination["rad"] == declination["own"]
+    refused = events(result, "refused")
+    assert [e["parameter"] for e in refused] == ["COMPASS_DEC"], refused
+    assert f"{hostile:g}" in refused[0]["detail"]
+    assert result.summary["link"]["params_refused"] == {"COMPASS_DEC": 1}
+    assert result.summary["outcome"] == "landed"
+
+
+def test_a_hostile_guid_options_is_refused_and_the_companion_never_arms(tmp_path) -> None:
+    # obs_sta needs GUID_OPTIONS bit 3; every PARAM_VALUE GUID_OPTIONS says NaN. Pass: no
+    # PARAM_SET of it is ever sent (nothing derived from NaN), no ARM, one ``refused`` event
+    # naming GUID_OPTIONS, the mission never started. (Before: int(NaN) raised in the core.)
+    def tamper(tau, msg):
+        if msg.get_type() == "PARAM_VALUE" and msg.param_id.rstrip("\x00") == "GUID_OPTIONS":
+            return changed(msg, param_value=float("nan"))
+        return msg
+
+    result, link = fly(tmp_path, tamper, takeoff_timeout_s=12.0)
+    kinds = [k for _, k in sent(link)]
+    assert "PARAM_SET" not in kinds and ARM not in kinds
+    refused = events(result, "refused")
+    assert [e["parameter"] for e in refused] == ["GUID_OPTIONS"], refused
+    assert result.summary["mission_start_s"] is None and not result.passed
 
 
 # ----------------------------------------------------------------------------- taken away

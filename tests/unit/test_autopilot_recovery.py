@@ -17,6 +17,7 @@ from companion.control.mixing import MixingTable
 from companion.estimation.perception import PerceptionOutput
 from companion.events import Event
 from companion.link.commands import ParamRead, ParamSet
+from companion.link.validate import Watchdog
 from companion.model.params import load_named_vehicle
 from companion.samples import NavSample
 
@@ -36,14 +37,18 @@ def _nav(t: float, north: float, east: float) -> NavSample:
     return NavSample(t, 0, (north, east, -3.0), (0.0, 0.0, 0.0))
 
 
-def _fly_until_identified(recovery: AutopilotRecovery, params, nav_offset=(0.1, -0.05)):
-    """1 s of agreement (nav = voted + nav_offset), then GPS1 identified at t = 1.0."""
+def _fly_until_identified(recovery: AutopilotRecovery, params, nav_offset=(0.1, -0.05),
+                          watchdog: Watchdog | None = None):
+    """1 s of agreement (nav = voted + nav_offset, fed to ``watchdog`` as nav1 at 25 Hz), then
+    GPS1 identified at t = 1.0."""
     commands, events = [], []
     for k in range(51):
         t = k * 0.02
+        if watchdog is not None:
+            watchdog.feed("nav1", t, 0.04)
         c, e = recovery.step(t, [_nav(t, 2.0 + nav_offset[0], 1.0 + nav_offset[1])],
                              [_output(t, (2.0, 1.0), events=[IDENTIFIED] if k == 50 else [])],
-                             params)
+                             params, watchdog=watchdog)
         commands += c
         events += e
     return commands, events
@@ -135,13 +140,14 @@ def test_perception_restoring_the_receiver_takes_everything_back() -> None:
 
 
 def test_stale_or_huge_correction_is_blind() -> None:
-    """While correcting: LOCAL_POSITION_NED older than nav_timeout_s, or a correction above
-    max_correction_m, is a reason to fall back; before any fault nothing is."""
+    """While correcting: LOCAL_POSITION_NED stale on the link's watchdog (nav1: 0.5 s at
+    25 Hz), or a correction above max_correction_m, is a reason to fall back; before any fault
+    nothing is."""
     recovery = AutopilotRecovery(AutopilotRecoveryConfig(max_correction_m=5.0,
                                                          correct_targets="always"),
                                  steers_targets=True)
     assert recovery.blind(10.0) is None
-    _fly_until_identified(recovery, KNOWN)
+    _fly_until_identified(recovery, KNOWN, watchdog=Watchdog())
     assert recovery.blind(1.0) is None
     assert "LOCAL_POSITION_NED" in recovery.blind(1.0 + 0.51)
     recovery.step(1.6, [_nav(1.6, 9.0, 1.0)], [_output(1.6, (2.0, 1.0))], KNOWN)
