@@ -31,7 +31,7 @@ import math
 import re
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -40,6 +40,7 @@ from companion.app.core import CoreConfig
 from companion.app.live import streams_for
 from companion.control.wind_observer import ObserverGains, gains_for_sampling, step_response
 from companion.link import ArduPilotLink, load_freshness
+from companion.link.validate import param_refusal
 from companion.model.params import load_named_vehicle
 
 #: ArduCopter's velocity PI gains the feed-forward's lag is read from
@@ -52,6 +53,9 @@ STEP_M_S2 = 1.0
 NAME = re.compile(r"[A-Za-z0-9_-]+")
 #: how often an unanswered PARAM_REQUEST_READ is sent again (s), and how many times
 READ_RETRY_S, READ_ATTEMPTS = 1.0, 5
+#: the values a PSC_VELXY_P / _I from the wire may take to be used (any float32 can arrive;
+#: ArduPilot documents 0.1–6 and 0.02–1)
+PI_RANGE = (0.0, 100.0)
 
 
 @dataclass
@@ -164,7 +168,22 @@ def run_tune(url: str, name: str, vehicle_name: str = "tarot650", *,
     else:
         tuning.missing.append(f"{NAV_MESSAGE}: {len(stamps)} in {span:.2f} autopilot s "
                               f"(need {window_s:g} s of it)")
-    tuning.psc = {n: link.params[n] for n in VELOCITY_PI if n in link.params}
-    tuning.missing += [f"{n}: not reported ({reads[n]} PARAM_REQUEST_READs)"
-                       for n in VELOCITY_PI if n not in link.params]
+    tuning.psc, unusable = velocity_pi(link.params, reads)
+    tuning.missing += unusable
     return tuning
+
+
+def velocity_pi(params: Mapping[str, float], reads: Counter[str]
+                ) -> tuple[dict[str, float], list[str]]:
+    """(the PSC_VELXY_P/I values usable, one line per one that is not: never reported in
+    ``reads[name]`` PARAM_REQUEST_READs, or reported outside :data:`PI_RANGE` — NaN, ∞, < 0)."""
+    usable: dict[str, float] = {}
+    missing: list[str] = []
+    for name in VELOCITY_PI:
+        if name not in params:
+            missing.append(f"{name}: not reported ({reads[name]} PARAM_REQUEST_READs)")
+        elif (why := param_refusal(params[name], *PI_RANGE, False)) is not None:
+            missing.append(f"{name}: refused, {why}")
+        else:
+            usable[name] = params[name]
+    return usable, missing

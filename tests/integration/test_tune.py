@@ -9,12 +9,14 @@ errors. The real autopilot's answer is in ``tests/ardupilot/test_deploy.py``."""
 from __future__ import annotations
 
 import json
+import math
 import tomllib
+from collections import Counter
 
 import pytest
 
 from companion.app.cli import main
-from companion.app.tune import Tuning
+from companion.app.tune import Tuning, velocity_pi
 from companion.control.controller_config import load_named_control_config
 from companion.control.wind_observer import gains_for_sampling
 from companion.model.params import config_dir
@@ -43,6 +45,19 @@ def test_the_rule_from_sitls_values_is_the_configured_ardupilot_sitl_quad() -> N
     g = gains_for_sampling(flown.sample_period_s, flown.chattering_m_s2)
     assert (tuning.gains.alpha0, tuning.gains.alpha1, tuning.gains.alpha2) == pytest.approx(
         (g.alpha0, g.alpha1, g.alpha2), rel=1e-3)
+
+
+@pytest.mark.parametrize("hostile", [math.nan, math.inf, -2.0, 1e30])
+def test_a_hostile_velocity_gain_is_refused_not_printed(hostile: float) -> None:
+    """PSC_VELXY_P from the wire NaN, ∞, negative or 1e30 (any float32 can arrive), PSC_VELXY_I
+    never answered. Pass: neither is used (no τ is printed), both are named in ``missing``
+    (what makes ``ftc tune`` exit 1) — the P with the value and the allowed range."""
+    psc, missing = velocity_pi({"PSC_VELXY_P": hostile}, Counter({"PSC_VELXY_I": 5}))
+    assert psc == {}
+    assert missing[0].startswith("PSC_VELXY_P: refused") and "[0, 100]" in missing[0]
+    assert missing[1] == "PSC_VELXY_I: not reported (5 PARAM_REQUEST_READs)"
+    tuning = Tuning("x", 0.1, 0.04, nav_period_s=0.04, psc=psc)
+    assert tuning.tau_s is None and "tau_s = " not in tuning.toml()
 
 
 def test_a_slow_position_stream_lengthens_the_observers_step() -> None:
