@@ -13,7 +13,10 @@ scratch venv (``python -m venv /tmp/rotorpy && /tmp/rotorpy/bin/pip install roto
 
 The last line printed is JSON (DESIGN.md "Contracts")::
 
-    {"plant_steps_per_s": ..., "rotorpy_steps_per_s": ... | null, "ratio": ... | null, ...}
+    {"plant_steps_per_s": ..., "plant_cpu_steps_per_s": ..., "rotorpy_steps_per_s": ... | null,
+     "ratio": ... | null, ...}
+
+``ratio`` is of the wall-clock speeds (RotorPy's script times its loop on the wall clock).
 """
 
 from __future__ import annotations
@@ -39,17 +42,21 @@ def hover_world(vehicle_name: str, seed: int = 0) -> tuple[World, tuple[float, .
     return world, pwm
 
 
-def plant_steps_per_s(vehicle_name: str, duration_s: float, repeats: int) -> float:
-    """Best of ``repeats`` runs of ``duration_s`` simulated seconds: world steps per wall second."""
+def plant_steps_per_s(vehicle_name: str, duration_s: float, repeats: int) -> tuple[float, float]:
+    """Best of ``repeats`` runs of ``duration_s`` simulated seconds: world steps per wall second
+    (what RotorPy's side measures too) and per CPU second of this process (what does not
+    depend on the other processes of a shared machine)."""
     steps = round(duration_s * RATE_HZ)
-    best = 0.0
+    best_wall = best_cpu = 0.0
     for _ in range(repeats):
         world, pwm = hover_world(vehicle_name)
-        start = time.perf_counter()
+        wall, cpu = time.perf_counter(), time.process_time()
         for _ in range(steps):
             world.step(pwm)
-        best = max(best, steps / (time.perf_counter() - start))
-    return best
+        cpu, wall = time.process_time() - cpu, time.perf_counter() - wall
+        best_wall = max(best_wall, steps / wall)
+        best_cpu = max(best_cpu, steps / cpu)
+    return best_wall, best_cpu
 
 
 def rotorpy_steps_per_s(python: str | None, duration_s: float) -> dict | None:
@@ -68,11 +75,12 @@ def rotorpy_steps_per_s(python: str | None, duration_s: float) -> dict | None:
 def run(vehicle: str, duration_s: float, repeats: int, rotorpy_python: str | None) -> int:
     """Run the benchmark; prints the result and ends with its JSON line. Returns exit code 0."""
 
-    ours = plant_steps_per_s(vehicle, duration_s, repeats)
+    ours, ours_cpu = plant_steps_per_s(vehicle, duration_s, repeats)
     print(f"ftc-companion world ({vehicle}, {RATE_HZ:.0f} Hz, all sensors): {ours:,.0f} steps/s "
-          f"= {ours / RATE_HZ:.1f}x real time")
+          f"= {ours / RATE_HZ:.1f}x real time ({ours_cpu:,.0f} steps per CPU second)")
     theirs = rotorpy_steps_per_s(rotorpy_python, duration_s)
-    result = {"plant_steps_per_s": round(ours, 1), "vehicle": vehicle, "rate_hz": RATE_HZ,
+    result = {"plant_steps_per_s": round(ours, 1), "plant_cpu_steps_per_s": round(ours_cpu, 1),
+              "vehicle": vehicle, "rate_hz": RATE_HZ,
               "rotorpy_steps_per_s": None, "ratio": None}
     if theirs is not None:
         result["rotorpy_steps_per_s"] = theirs["rotorpy_steps_per_s"]

@@ -101,15 +101,23 @@ class World:
         return self._sample(self.t)
 
     def _sample(self, t: float) -> list[Sample]:
+        """Measure every sensor due at ``t`` (s) and deliver what its latency releases now.
+
+        With no fault scheduled the fault schedule would return every field unchanged, so the
+        measurement is queued as it is (this runs every step for every sensor)."""
         truth = self.plant.truth()
         motors = self.plant.motors()
+        faulted = bool(self.faults.faults)
+        due_by = t + _EPS_S
         delivered: list[Sample] = []
         for sensor, queue in self._pending:
             if sensor.due(t):
-                fields = self._inject(sensor.target, t, sensor.measure(truth, motors))
+                fields = sensor.measure(truth, motors)
+                if faulted:
+                    fields = self._inject(sensor.target, t, fields)
                 if fields is not None:
                     queue.append((t + sensor.latency_s, t, fields))
-            while queue and queue[0][0] <= t + _EPS_S:
+            while queue and queue[0][0] <= due_by:
                 _, t_measured, fields = queue.popleft()
                 delivered.extend(sensor.to_samples(t_measured, fields))
         return delivered

@@ -62,6 +62,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 from companion.estimation.filter_config import FilterConfig
 from companion.model.frames import (
     dcm_from_quat,
+    dcm_rows_from_quat,
     euler_from_quat,
     quat_from_euler,
     quat_multiply,
@@ -93,6 +94,12 @@ def _skew(v: Sequence[float]) -> np.ndarray:
 _SKEW_GRAVITY = _skew(_GRAVITY_NED)
 _SKEW_GRAVITY.flags.writeable = False
 
+#: Flat indices into the row-major 12×12 F of the terms :meth:`BranchFilter.predict_imu` sets:
+#: F_pv's diagonal, F_vθ's off-diagonal terms (row by row), F_θb's nine (row by row).
+_F_TERMS = np.ravel_multi_index(
+    ([0, 1, 2] + [3, 3, 4, 4, 5, 5] + [6] * 3 + [7] * 3 + [8] * 3,
+     [3, 4, 5] + [7, 8, 6, 8, 6, 7] + [9, 10, 11] * 3), (STATE_SIZE, STATE_SIZE))
+
 
 def _rotation_quat(rx: float, ry: float, rz: float) -> tuple[float, float, float, float]:
     """exp of the rotation vector (rx, ry, rz) (rad) as a unit quaternion."""
@@ -107,6 +114,20 @@ def _angle_residual(z: np.ndarray, hx: np.ndarray) -> np.ndarray:
     return np.array([wrap_pi(float(z[0] - hx[0]))])
 
 
+def _inverse(s: np.ndarray) -> np.ndarray:
+    """``scipy.linalg.inv(s)``, with a 1×1 ``s`` (a scalar measurement's innovation covariance)
+    inverted as 1/s: the quotient LAPACK's getri returns for it, bit for bit, without scipy's
+    per-call cost. The same errors: LinAlgError when singular, ValueError when not finite."""
+    if s.shape != (1, 1):
+        return scipy.linalg.inv(s)
+    value = float(s[0, 0])
+    if not math.isfinite(value):
+        raise ValueError("array must not contain infs or NaNs")
+    if value == 0.0:
+        raise np.linalg.LinAlgError("singular matrix")
+    return np.array([[1.0 / value]])
+
+
 def _finite(values: Sequence[float]) -> bool:
     return all(math.isfinite(v) for v in values)
 
@@ -118,17 +139,21 @@ class _ErrorStateEkf(ExtendedKalmanFilter):
     def predict(self, u: object = 0) -> None:
         """P = F·P·Fᵀ + Q, filterpy's covariance propagation (the same products); no linear
         state propagation (``x`` was already moved by the nonlinear model) and none of
-        filterpy's copies of the prior, which nothing reads (at IMU rate, in every branch)."""
-        self.P = np.dot(self.F, self.P).dot(self.F.T) + self.Q
+        filterpy's copies of the prior, which nothing reads (at IMU rate, in every branch).
+        Q is added in place into the new product (the same sums, one array fewer)."""
+        P = np.dot(self.F, self.P).dot(self.F.T)
+        P += self.Q
+        self.P = P
 
     def correct(self, z: np.ndarray, h: np.ndarray, hx: np.ndarray, r: np.ndarray,
                 residual: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> None:
         """filterpy's :meth:`update` with the Jacobian ``h`` and the prediction ``hx`` given:
-        the same products in the same order (gain through ``scipy.linalg.inv``, Joseph-form
-        covariance), without filterpy's copies of z and of the posterior, which nothing reads.
+        the same products in the same order (gain through :func:`_inverse`, i.e.
+        ``scipy.linalg.inv``; Joseph-form covariance), without filterpy's copies of z and of
+        the posterior, which nothing reads.
         Raises ``LinAlgError`` on a singular innovation covariance, x and P untouched."""
         pht = np.dot(self.P, h.T)
-        gain = pht.dot(scipy.linalg.inv(np.dot(h, pht) + r))
+        gain = pht.dot(_inverse(np.dot(h, pht) + r))
         self.x = self.x + np.dot(gain, residual(z, hx))
         i_kh = self._I - np.dot(gain, h)
         self.P = np.dot(i_kh, self.P).dot(i_kh.T) + np.dot(gain, r).dot(gain.T)
@@ -180,6 +205,7 @@ class BranchFilter:
                         + [init.tilt_rad ** 2] * 2 + [init.heading_rad ** 2]
                         + [init.gyro_bias_rad_s ** 2] * 3)
         ekf.F = np.eye(STATE_SIZE)
+        self._f_flat = ekf.F.reshape(-1)      # a view: predict_imu stores F's terms through it
         self._ekf = ekf
         self._q = quat_from_euler(*euler)
         self._t: float | None = None
@@ -321,45 +347,62 @@ class BranchFilter:
 
         The first sample only starts the clock. Every ``accel_tilt_every`` integrated samples the
         mean specific force corrects the tilt.
+
+        Written on scalars (it runs at IMU rate in every branch; numpy's per-call cost on
+        3-vectors exceeds the arithmetic): each float is the one the vector expressions of the
+        module docstring give, element by element and in the same order.
         """
-        if not (_finite(sample.accel) and _finite(sample.gyro) and math.isfinite(sample.t)):
+        isfinite = math.isfinite
+        fx, fy, fz = sample.accel
+        gx, gy, gz = sample.gyro
+        t = sample.t
+        if not (isfinite(fx) and isfinite(fy) and isfinite(fz) and isfinite(gx)
+                and isfinite(gy) and isfinite(gz) and isfinite(t)):
             self._rejected["imu"] += 1
             return False
-        t_prev, self._t = self._t, sample.t
+        t_prev, self._t = self._t, t
         if t_prev is None:
             return True
-        dt = sample.t - t_prev
+        dt = t - t_prev
         if not 0.0 < dt <= self.config.process.max_dt_s:
             self._rejected["imu_dt"] += 1
             return False
         ekf = self._ekf
         x = ekf.x
+        px, py, pz, vx, vy, vz, _, _, _, bx, by, bz = x.tolist()
         # Attitude: body-frame increment of the bias-corrected rate (R̂ before it, for F).
-        bx, by, bz = x[GYRO_BIAS]
-        gx, gy, gz = sample.gyro
-        rot = dcm_from_quat(self._q)
+        q = self._q
+        rot = dcm_rows_from_quat(q)
         self._q = quat_normalize(quat_multiply(
-            self._q, _rotation_quat((gx - bx) * dt, (gy - by) * dt, (gz - bz) * dt)))
-        # Position and velocity: specific force to NED plus gravity.
-        accel_f = rot @ np.asarray(sample.accel)
-        a = accel_f - _GRAVITY_NED
-        x[POSITION] += x[VELOCITY] * dt + 0.5 * dt * dt * a
-        x[VELOCITY] += a * dt
-        F = ekf.F
-        F[0, 3] = F[1, 4] = F[2, 5] = dt
-        F[VELOCITY, ATTITUDE_ERROR] = _skew(accel_f) * -dt
-        F[ATTITUDE_ERROR, GYRO_BIAS] = rot * -dt
-        ekf.Q = self._q_rate * dt
+            q, _rotation_quat((gx - bx) * dt, (gy - by) * dt, (gz - bz) * dt)))
+        # Position and velocity: a = R̂·f + g·e_z (specific force to NED plus gravity).
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rot
+        afx = r00 * fx + r01 * fy + r02 * fz
+        afy = r10 * fx + r11 * fy + r12 * fz
+        afz = r20 * fx + r21 * fy + r22 * fz
+        ax, ay, az = afx, afy, afz + GRAVITY_M_S2
+        half_dt2 = 0.5 * dt * dt
+        x[0:6] = (px + (vx * dt + half_dt2 * ax), py + (vy * dt + half_dt2 * ay),
+                  pz + (vz * dt + half_dt2 * az), vx + ax * dt, vy + ay * dt, vz + az * dt)
+        # F's time-varying terms (_F_TERMS' order): F_pv = I·dt, F_vθ = −[a_f]×·dt (its
+        # diagonal stays 0), F_θb = −R̂·dt (module docstring); one indexed store.
+        self._f_flat[_F_TERMS] = (
+            dt, dt, dt,
+            afz * dt, -afy * dt, -afz * dt, afx * dt, afy * dt, -afx * dt,
+            r00 * -dt, r01 * -dt, r02 * -dt, r10 * -dt, r11 * -dt, r12 * -dt,
+            r20 * -dt, r21 * -dt, r22 * -dt)
+        np.multiply(self._q_rate, dt, out=ekf.Q)      # Q = Q_rate·dt, into filterpy's own array
         ekf.predict(u=None)
         self._apply_forced()
-        self._accumulate_tilt(sample.accel)
+        self._accumulate_tilt(fx, fy, fz)
         return True
 
-    def _accumulate_tilt(self, accel: Sequence[float]) -> None:
+    def _accumulate_tilt(self, fx: float, fy: float, fz: float) -> None:
+        """Add one specific force (m/s², body FRD) to the tilt mean; correct when it is full."""
         s = self._accel_sum
-        s[0] += accel[0]
-        s[1] += accel[1]
-        s[2] += accel[2]
+        s[0] += fx
+        s[1] += fy
+        s[2] += fz
         self._accel_count += 1
         if self._accel_count < self.config.measurement.accel_tilt_every:
             return
@@ -397,12 +440,15 @@ class BranchFilter:
         if not _finite(sample.field):
             self._rejected["mag"] += 1
             return False
-        field_ned = dcm_from_quat(self._q) @ np.asarray(sample.field)
-        if math.hypot(field_ned[0], field_ned[1]) < 1e-6:
+        # The field's horizontal NED components, R̂·m's first two rows (on scalars).
+        (r00, r01, r02), (r10, r11, r12), _ = dcm_rows_from_quat(self._q)
+        mx, my, mz = sample.field
+        north, east = r00 * mx + r01 * my + r02 * mz, r10 * mx + r11 * my + r12 * mz
+        if math.hypot(north, east) < 1e-6:
             self._rejected["mag"] += 1
             return False
         # Yaw correction that turns the field's NED horizontal direction onto the declination.
-        error = wrap_pi(self.declination_rad - math.atan2(field_ned[1], field_ned[0]))
+        error = wrap_pi(self.declination_rad - math.atan2(east, north))
         return self._update(np.array([error]), self._h_mag, np.zeros(1), self._r_mag,
                             _angle_residual)
 
@@ -426,7 +472,9 @@ class BranchFilter:
         prediction ``hx``; then fold δθ into the quaternion. A singular or non-finite update is
         undone and counted."""
         ekf = self._ekf
-        x_before, p_before = ekf.x.copy(), ekf.P.copy()
+        # correct() binds new arrays to x and P (and leaves them on LinAlgError): the arrays
+        # before are kept as they are, no copy needed to undo.
+        x_before, p_before = ekf.x, ekf.P
         try:
             ekf.correct(z, h, hx, r, residual)
         except np.linalg.LinAlgError:

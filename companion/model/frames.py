@@ -43,16 +43,20 @@ def euler_from_quat(q: Sequence[float]) -> tuple[float, float, float]:
     return roll, pitch, yaw
 
 
+def dcm_rows_from_quat(q: Sequence[float]) -> tuple[tuple[float, float, float], ...]:
+    """The rows of R_nb (3×3) of the unit quaternion q = (w, x, y, z) as plain floats
+    (v_ned = R_nb · v_body): for code on scalars, where a numpy 3×3 costs more than its use."""
+    w, x, y, z = q
+    return (
+        (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+        (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+        (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
+    )
+
+
 def dcm_from_quat(q: Sequence[float]) -> np.ndarray:
     """Rotation matrix R_nb (3×3) of the unit quaternion q = (w, x, y, z): v_ned = R_nb · v_body."""
-    w, x, y, z = q
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    return np.array(dcm_rows_from_quat(q))
 
 
 def dcm_from_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:

@@ -48,7 +48,21 @@ class Pid:
 
     def __init__(self, gains: PidGains) -> None:
         self.gains = gains
+        # α of FLTT, FLTE, FLTD for the Δt (s) and gains they were computed for
+        self._alphas_of: tuple[float, PidGains] | None = None
+        self._alphas = (1.0, 1.0, 1.0)
         self.reset()
+
+    def _filter_alphas(self, dt: float) -> tuple[float, float, float]:
+        """α of FLTT, FLTE and FLTD over ``dt`` s (:func:`lowpass_alpha`), recomputed only when
+        ``dt`` or the gains change: the loops run at a fixed rate, and this is their hot path."""
+        g = self.gains
+        of = self._alphas_of
+        if of is None or of[0] != dt or of[1] is not g:
+            self._alphas = (lowpass_alpha(dt, g.filt_t_hz), lowpass_alpha(dt, g.filt_e_hz),
+                            lowpass_alpha(dt, g.filt_d_hz))
+            self._alphas_of = (dt, g)
+        return self._alphas
 
     def reset(self, integrator: float = 0.0) -> None:
         """Forget the filters; the integrator starts at ``integrator`` (clamped to ±IMAX), as
@@ -66,7 +80,7 @@ class Pid:
         if self._fresh:
             self._target = target
         else:
-            self._target += lowpass_alpha(dt, self.gains.filt_t_hz) * (target - self._target)
+            self._target += self._filter_alphas(dt)[0] * (target - self._target)
         return self._step(self._target - measurement, dt, limit) + self.gains.ff * self._target
 
     def update_error(self, error: float, dt: float) -> float:
@@ -80,16 +94,19 @@ class Pid:
             self._fresh = False
             self._error, self._derivative = error, 0.0
         else:
+            _, alpha_e, alpha_d = self._filter_alphas(dt)
             previous = self._error
-            self._error += lowpass_alpha(dt, g.filt_e_hz) * (error - self._error)
+            self._error += alpha_e * (error - self._error)
             if dt > 0.0:
                 rate = (self._error - previous) / dt
-                self._derivative += lowpass_alpha(dt, g.filt_d_hz) * (rate - self._derivative)
+                self._derivative += alpha_d * (rate - self._derivative)
         error = self._error
         if g.i > 0.0:
             if not limit or self.integrator * error < 0.0:
-                self.integrator += g.i * error * dt
-                self.integrator = min(g.imax, max(-g.imax, self.integrator))
+                integrator = self.integrator + g.i * error * dt
+                # min(imax, max(−imax, ·)) inlined: the same result, without two builtin calls
+                integrator = integrator if integrator > -g.imax else -g.imax
+                self.integrator = integrator if integrator < g.imax else g.imax
         else:
             self.integrator = 0.0
         return g.p * error + self.integrator + g.d * self._derivative

@@ -5,7 +5,7 @@ Each axis reads ``truth + b + n``: the accelerometer the plant's specific force 
 ``noise_density·√rate_hz`` (a density in units/√Hz sampled at ``rate_hz``); ``b`` is a bias
 drawn once at power-on from N(0, bias²) that then random-walks with intensity ``bias_walk``
 (units/s/√Hz, i.e. its std grows as ``bias_walk·√t``). The noise comes pre-drawn in blocks
-(``noise.py``), so :meth:`Imu.measure` costs a few array additions.
+(``noise.py``), so :meth:`Imu.measure` costs a few additions.
 """
 
 from __future__ import annotations
@@ -64,9 +64,14 @@ class Imu(Sensor):
                                 + [c.gyro_bias_walk_rad_s2_rthz / root_rate] * 3)
 
     def measure(self, truth: TruthState, motors: MotorTruth) -> Fields:
-        out = np.array(truth.specific_force_body + truth.rates_body)
-        out += self._white.next()
-        out += self._bias.next()
+        # truth + white + bias per axis, (t + n) + b as the array sums did, on floats: the
+        # IMUs are sampled every 400 Hz step, and one numpy call costs more than these sums.
+        fx, fy, fz = truth.specific_force_body
+        p, q, r = truth.rates_body
+        n = self._white.next_values()
+        b = self._bias.next_values()
+        out = np.array(((fx + n[0]) + b[0], (fy + n[1]) + b[1], (fz + n[2]) + b[2],
+                        (p + n[3]) + b[3], (q + n[4]) + b[4], (r + n[5]) + b[5]))
         return {"accel": out[:3], "gyro": out[3:]}
 
     def to_samples(self, t: float, fields: Fields) -> list[Sample]:

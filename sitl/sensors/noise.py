@@ -9,7 +9,8 @@ Standard-normal rows are drawn ``rows`` at a time, pre-scaled, and handed out on
 * :class:`RandomWalk` — a discrete Wiener process (bias instability, slow drift);
 * :class:`GaussMarkov` — a first-order Gauss–Markov process (correlated GPS error).
 
-Values returned by ``next()`` must not be modified: add them into a fresh array.
+Values returned by ``next()`` (or ``next_values()``, the same row as floats) must not be
+modified: add them into a fresh array.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ class NoiseBlock:
         self._std = np.array(std, dtype=float).ravel()
         self._rows = rows
         self._block = self._draw()
+        self._block_values: list[list[float]] | None = None   # the block as floats, when asked
         self._i = 0
 
     def _draw(self) -> np.ndarray:
@@ -39,14 +41,29 @@ class NoiseBlock:
         block.flags.writeable = False
         return block
 
-    def next(self) -> np.ndarray:
-        """The next row (read-only, shape ``(dim,)``)."""
+    def _advance(self) -> int:
+        """The index of the next row in :attr:`_block`, drawing a new block when it is used up."""
         i = self._i
         if i == self._rows:
             self._block = self._draw()
+            self._block_values = None
             i = 0
         self._i = i + 1
+        return i
+
+    def next(self) -> np.ndarray:
+        """The next row (read-only, shape ``(dim,)``)."""
+        i = self._advance()          # first: it may replace the block
         return self._block[i]
+
+    def next_values(self) -> list[float]:
+        """The next row as plain floats: the values :meth:`next` would give, in the same
+        stream, for a sensor sampled at 400 Hz whose few additions cost less on floats than a
+        numpy call (the block is converted once, on first use). Do not modify the list."""
+        i = self._advance()
+        if self._block_values is None:
+            self._block_values = self._block.tolist()
+        return self._block_values[i]
 
 
 class RandomWalk(NoiseBlock):

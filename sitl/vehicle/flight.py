@@ -254,7 +254,6 @@ class Copter:
     def _run_mode(self, truth: TruthState, dt: float) -> tuple[float, ...]:
         ap = self.autopilot
         mode = self.mode
-        yaw = euler_from_quat(truth.quaternion)[2]
         if mode == MODES["LAND"] or (mode == MODES["RTL"] and self._rtl(truth)):
             if self.landed and ap.pos.throttle <= 0.05:
                 self.disarm(force=True)
@@ -263,6 +262,7 @@ class Copter:
         if mode in (MODES["GUIDED"], MODES["GUIDED_NOGPS"]) and self._guided == "attitude":
             return self._attitude_control(truth, dt)
         if mode in (MODES["STABILIZE"], MODES["GUIDED_NOGPS"]):
+            yaw = euler_from_quat(truth.quaternion)[2]
             ap.att.set_euler_target(0.0, 0.0, yaw)
             ap.att.set_throttle(0.0, ap.pos.hover_throttle)
             return ap.step(dt, truth, position_control=False)

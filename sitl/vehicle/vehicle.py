@@ -146,7 +146,8 @@ class SimVehicle:
         self._param_lists: dict[int, int] = {}   # channel → index of the next listed parameter
         self._latest: dict[tuple[str, int], object] = {}
         self._escs: dict[int, EscSample] = {}     # the latest ESC sample per motor, first seen first
-        self._pwm_servo: tuple[float, ...] = (0.0,) * _SERVO_CHANNELS
+        self._pwm: tuple[float, ...] | None = None   # the last step's motor PWM, our motor order
+        self._current_a = 0.0     # the sum of the latest ESC currents (updated with them), A
         self._signing = SigningState()     # the key, time stamp and streams of every channel
         self._consumed_mah = 0.0
         self.copter.observe(world.t, world.truth(), ())
@@ -177,13 +178,16 @@ class SimVehicle:
     def step(self) -> None:
         """One world step: flight mode and 400 Hz loop, plant, sensors, then due telemetry."""
         world = self.world
-        pwm = self.copter.step(world.dt)
-        self._pwm_servo = world.vehicle.servo_map.to_servo(pwm, _SERVO_CHANNELS)
+        pwm = self._pwm = self.copter.step(world.dt)
         samples = world.step(self.sim_faults.engine_pwm(pwm))
+        escs_changed = False
         for sample in samples:
             self._latest[(type(sample).__name__, sample.instance)] = sample
             if type(sample) is EscSample:
                 self._escs[sample.instance] = sample
+                escs_changed = True
+        if escs_changed:
+            self._current_a = sum(s.current_a for s in self._escs.values())
         self.telemetry.observe(samples)
         self.copter.observe(world.t, world.truth(), samples)
         self._consumed_mah += self._battery_current() * world.dt / 3.6
@@ -204,7 +208,7 @@ class SimVehicle:
         world = self.world
         return Snapshot(
             time_boot_s=world.t, truth=world.truth(), motors=world.motors(),
-            samples=dict(self._latest), pwm_servo=self._pwm_servo, armed=self.copter.armed,
+            samples=dict(self._latest), pwm_servo=self._pwm_servo(), armed=self.copter.armed,
             custom_mode=self.copter.mode, home=self.home,
             battery_voltage_v=self._battery_voltage(), battery_current_a=self._battery_current(),
             ekf_ok=self.copter.has_position, battery_remaining_pct=self._battery_remaining_pct())
@@ -221,7 +225,14 @@ class SimVehicle:
         return max(0, min(100, round(100.0 * (1.0 - self._consumed_mah / capacity))))
 
     def _battery_current(self) -> float:
-        return sum(s.current_a for s in self._escs.values())
+        return self._current_a
+
+    def _pwm_servo(self) -> tuple[float, ...]:
+        """The last step's PWM on the SERVO1..16 outputs (µs; 0 before the first step): built
+        when a snapshot needs it, not at every step."""
+        if self._pwm is None:
+            return (0.0,) * _SERVO_CHANNELS
+        return self.world.vehicle.servo_map.to_servo(self._pwm, _SERVO_CHANNELS)
 
     # --- messages we build -------------------------------------------------------------------
     def heartbeat(self) -> mavlink.MAVLink_heartbeat_message:
@@ -253,6 +264,8 @@ class SimVehicle:
 
     def _send_param_lists(self) -> None:
         """The next :data:`PARAMS_PER_STEP` PARAM_VALUEs of each channel's list in progress."""
+        if not self._param_lists:
+            return          # the common case, every step: no list in progress
         names = self.params.names()
         for index, start in list(self._param_lists.items()):
             end = min(start + PARAMS_PER_STEP, len(names))
