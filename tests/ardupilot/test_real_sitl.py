@@ -122,11 +122,19 @@ def _our_record(client: LockstepClient, seconds: float) -> list[tuple[float, obj
     return out
 
 
-def _measured(who: str, rates: dict[str, float], last: dict[str, object]) -> None:
-    print(f"MEASURED {who}", {k: round(v, 1) for k, v in sorted(rates.items())},
-          {k: last[k].current_distance for k in last if k.startswith("DIST")},
-          {k: {f: getattr(last[k], f) for f in fields} for k, fields in DIFFERING.items()
-           if k in last})
+def _compare(phase: str, theirs: list[tuple[float, object]], ours: list[tuple[float, object]],
+             check) -> None:
+    """Print both records' rates, rangefinder readings and :data:`DIFFERING` fields
+    (MEASURED), then: the same message set, and ``check(rates, last, who)`` on each."""
+    profiles = {"ArduPilot": _profile(theirs), "ours": _profile(ours)}
+    for who, (rates, last) in profiles.items():
+        print(f"MEASURED {who} {phase}", {k: round(v, 1) for k, v in sorted(rates.items())},
+              {k: last[k].current_distance for k in last if k.startswith("DIST")},
+              {k: {f: getattr(last[k], f) for f in fields} for k, fields in DIFFERING.items()
+               if k in last})
+    assert set(profiles["ours"][0]) == set(profiles["ArduPilot"][0])
+    for who, (rates, last) in profiles.items():
+        check(rates, last, who)
 
 
 def test_identity_streams_rates_and_ranges_match_ours(quad) -> None:
@@ -138,17 +146,10 @@ def test_identity_streams_rates_and_ranges_match_ours(quad) -> None:
 
     _request_streams(sim)
     time.sleep(1.0)
-    their_rates, their_last = _profile(_record(sim, 4.0))    # stamped with boot time
-    _measured("ardupilot ground", their_rates, their_last)
-
+    theirs = _record(sim, 4.0)                                # stamped with boot time
     client = _our_vehicle()
     client.run(1.0)
-    our_rates, our_last = _profile(_our_record(client, 4.0))
-    _measured("ours ground", our_rates, our_last)
-
-    assert set(our_rates) == set(their_rates)
-    _check(their_rates, their_last, "ArduPilot")
-    _check(our_rates, our_last, "ours")
+    _compare("ground", theirs, _our_record(client, 4.0), _check)
 
 
 def _check_hover(rates: dict[str, float], last: dict[str, object], who: str) -> None:
@@ -189,8 +190,7 @@ def test_streams_and_fields_in_a_hover_match_ours(quad) -> None:
     _request_streams(sim)
     take_off(sim, HOVER_M)
     _record(sim, 2.0)                                         # settle
-    their_rates, their_last = _profile(_record(sim, 4.0))
-    _measured("ardupilot hover", their_rates, their_last)
+    theirs = _record(sim, 4.0)
     assert land_and_disarm(sim), "the quad did not land and disarm"
 
     client = _our_vehicle()
@@ -203,9 +203,4 @@ def test_streams_and_fields_in_a_hover_match_ours(quad) -> None:
         assert ack is not None and ack.result == mavutil.mavlink.MAV_RESULT_ACCEPTED, ack
     assert client.wait("LOCAL_POSITION_NED", 30.0, lambda m: -m.z >= 0.9 * HOVER_M)
     client.run(2.0)
-    our_rates, our_last = _profile(_our_record(client, 4.0))
-    _measured("ours hover", our_rates, our_last)
-
-    assert set(our_rates) == set(their_rates)
-    _check_hover(their_rates, their_last, "ArduPilot")
-    _check_hover(our_rates, our_last, "ours")
+    _compare("hover", theirs, _our_record(client, 4.0), _check_hover)
