@@ -15,16 +15,27 @@ emits (:class:`~companion.events.Event` s, the ``events`` entries of ``summary.j
 
 Residual path (beyond the thesis, ``residual_detection`` in the config): a residual between
 redundant sensors that stays above its threshold is itself a detection. Which of the two
-sensors is faulty is decided against the DM's prediction — the sensor farther from it, when
-it is farther than the residual's threshold and at least twice as far as its twin
-(``deviations``, given per sensor by the caller);
-the events are the same (``detected``, ``isolated``, ``identified`` hardware) in one cycle,
-with the voter's detections of the quantities that sensor explains disarmed for the
-episode. The same path isolates a KF (software) fault: when the voter has detected s12 = 0
-and the redundant sensors agree, the branch whose estimate is farther than the threshold
-from them (and twice as far as the other's, ``deviations`` keyed ``"B1:horizontal"`` ...) is
-the faulty one, before the DM test. Only sensors with an absolute reference in the DM take this path (GPS position,
-lidar height, compass heading); IMU faults still go through the voter.
+sensors is faulty is decided against a reference — the sensor farther from it, when it is
+farther than the residual's threshold and at least twice as far as its twin (``deviations``,
+given by the caller per residual kind and instance: ``gps1``, ``lidar2``, ``accel1``,
+``gyro2`` ...). The reference of the GPS positions and the compass headings is the DM's
+prediction; that of the lidar heights, the accelerometers and the gyros is a reference held
+from the moment the two sensors disagree (:mod:`.held_reference`: the one-step DM sits on the
+vote, between two branches that drift apart, and leans toward the one that moves). The events
+are the same (``detected``, ``isolated``, ``identified`` hardware) in one cycle, with the
+voter's detections of the quantities that sensor explains disarmed for the episode; the path
+also settles an episode the voter opened and could not yet isolate, and while a residual that
+explains the voter's quantity is confirmed and its reference can still judge (finite
+deviations), the DM's |s13 − s23| test waits for it. The same path isolates a KF (software)
+fault: when the voter has detected s12 = 0 and the redundant sensors agree, the branch whose
+estimate is farther than the threshold from them (and twice as far as the other's,
+``deviations`` keyed ``"B1:horizontal"`` ...) is the faulty one, before the DM test.
+
+Stale path (beyond the thesis, ``stale_after_s``): the caller passes, per sensor silent since
+its latest sample, for how long its twin has kept reporting meanwhile; beyond its kind's limit
+the silent sensor has a hardware fault — ``detected``, ``isolated``, ``identified`` in one
+cycle (its branch's KF no longer moves with the vehicle). One episode per sensor until it
+reports again; both twins silent is the link's failure, not a sensor's (no twin reports).
 
 Integrity path (beyond the thesis, ``covariance_check``): the caller passes, per branch, why its
 KF's covariance is not a valid covariance (or None). A defect that holds ``confirm_cycles`` is a
@@ -110,7 +121,10 @@ SENSOR_NAMES: Mapping[str, tuple[str, str]] = {
 #: Quantities each residual kind explains, and the residual kinds the residual path may use.
 _EXPLAINS: Mapping[str, tuple[str, ...]] = {
     kind: tuple(q for q, kinds in QUANTITY_SENSORS.items() if kind in kinds)
-    for kind in ("gps", "lidar", "mag")}
+    for kind in ("gps", "lidar", "mag", "accel", "gyro")}
+#: residual kinds of each sensor kind of the stale path (an IMU carries accelerometer and gyro)
+_STALE_EXPLAINS: Mapping[str, tuple[str, ...]] = {
+    "imu": ("accel", "gyro"), "gps": ("gps",), "lidar": ("lidar",), "mag": ("mag",)}
 _DEVIATION_RATIO = 2.0   # the faulty sensor is at least this many times farther from the DM
 #: Order in which quantities are examined when several reach s12 = 0 in the same cycle:
 #: the horizontal distance first (it is the one horizontal faults are judged on, Fig 6.13).
@@ -141,13 +155,39 @@ class _Streak:
         return self.verdict == verdict and self.count >= cycles
 
 
+class ResidualFilter:
+    """The statistic a residual's threshold is tested on (Table 6.3 with ``residual_tau_s``):
+    the norm of the low-passed signed residual, or with ``rms`` the root of the low-passed
+    squared norm — which a zero-mean noise fault raises as an offset does, where the mean
+    averages it away; both are |r| for τ = 0 (SI, the residual's unit)."""
+
+    def __init__(self, tau_s: float, rms: bool) -> None:
+        self._filter = LowPass(tau_s)
+        self._rms = rms
+
+    @property
+    def value(self) -> float:
+        """The latest statistic; NaN before the first sample."""
+        v = self._filter.value
+        if v is None:
+            return math.nan
+        return math.sqrt(float(v[0])) if self._rms else float(np.linalg.norm(v))
+
+    def update(self, t: float, residual: float | Sequence[float] | np.ndarray) -> float:
+        """Take the residual (scalar or vector, SI) at ``t`` (s); return the statistic."""
+        r = np.atleast_1d(np.asarray(residual, dtype=float))
+        self._filter.update(t, np.array([float(r @ r)]) if self._rms else r)
+        return self.value
+
+
 class FaultDetector:
     """The FDI state machine; one :meth:`step` per perception cycle."""
 
     def __init__(self, config: DetectorConfig) -> None:
         self._config = config
         self._n = config.confirm_cycles
-        self._filters = {kind: LowPass(config.residual_tau_s[kind]) for kind in RESIDUAL_UNITS}
+        self._filters = {kind: ResidualFilter(config.residual_tau_s[kind], config.residual_rms)
+                         for kind in RESIDUAL_UNITS}
         self._residual = {kind: _Streak() for kind in RESIDUAL_UNITS}
         self._disagree = {q: _Streak() for q in QUANTITIES}  # verdict: s12 == 0
         self._isolate = {q: _Streak() for q in QUANTITIES}   # verdict: "B1", "B2" or None
@@ -159,11 +199,13 @@ class FaultDetector:
         self._defect = {b: _Streak() for b in BRANCHES}          # verdict: P has a defect
         self._defect_armed = {b: True for b in BRANCHES}
         self._frozen_armed: dict[str, bool] = {}
+        self._stale_armed: dict[str, bool] = {}
         #: sensors already identified as faulty by the residual or frozen path: a known fault
         #: is not reported again (its branch has been recovered)
         self.condemned: set[str] = set()
         self.phase = DetectionPhase.MONITORING
         self._episode: str | None = None  # quantity of the undetermined detection
+        self._latest_deviations: Mapping[str, float] = {}   # this cycle's, for _pending
 
     @property
     def config(self) -> DetectorConfig:
@@ -172,10 +214,7 @@ class FaultDetector:
     @property
     def filtered_residuals(self) -> dict[str, float]:
         """Magnitude of each (filtered) residual, SI; NaN before its first sample."""
-        return {
-            kind: math.nan if f.value is None else float(np.linalg.norm(f.value))
-            for kind, f in self._filters.items()
-        }
+        return {kind: f.value for kind, f in self._filters.items()}
 
     def step(
         self,
@@ -185,6 +224,7 @@ class FaultDetector:
         deviations: Mapping[str, float] | None = None,
         defects: Mapping[str, str | None] | None = None,
         frozen_s: Mapping[str, tuple[float, float]] | None = None,
+        silence: Mapping[str, float] | None = None,
     ) -> list[Event]:
         """Advance one cycle at time ``t`` (s) and return the events of this cycle.
 
@@ -198,18 +238,26 @@ class FaultDetector:
         None, for the integrity path. ``frozen_s``: per sensor (kind + instance number, e.g.
         ``lidar1``, ``gyro2``), seconds its readings have stayed on one code and the spread of its
         twin's readings meanwhile, net of one LSB per axis (SI), for the frozen path.
+        ``silence``: per sensor of the fault vocabulary (``imu1``, ``gps2``, ``lidar1``,
+        ``mag2``) silent since its latest sample, for how long (s) its twin has kept reporting
+        meanwhile (first to latest of the twin's arrivals), for the stale path.
         """
         self._update_conditions(t, agreements, residuals, deviations or {})
         events = (self._integrity_path(t, defects)
                   if self._config.covariance_check and defects else [])
         if self._config.frozen_after_s and frozen_s:
             events = events or self._frozen_path(t, frozen_s)
+        if self._config.stale_after_s and silence:
+            events = events or self._stale_path(t, silence)
+        self._latest_deviations = deviations or {}
         if events:
             pass   # a KF reported its own defect: that is this cycle's episode
+        elif self._config.residual_detection and deviations and (
+                events := self._residual_path(t, deviations)):
+            # it settles an undetermined episode of the voter's too
+            self.phase, self._episode = DetectionPhase.MONITORING, None
         elif self.phase is DetectionPhase.MONITORING:
-            if self._config.residual_detection and deviations:
-                events = self._residual_path(t, deviations)
-            events = events or self._monitor(t, agreements)
+            events = self._monitor(t, agreements)
         else:
             assert self._episode is not None
             if self._disagree[self._episode].holds(False, self._n):
@@ -239,7 +287,7 @@ class FaultDetector:
             if not (self._residual_armed[kind] and self._residual[kind].holds(True, self._n)):
                 continue
             names = SENSOR_NAMES[kind]
-            d = [deviations.get(name, math.nan) for name in names]
+            d = [deviations.get(f"{kind}{i}", math.nan) for i in (1, 2)]
             if not all(math.isfinite(x) for x in d):
                 continue
             far = 0 if d[0] > d[1] else 1
@@ -259,8 +307,9 @@ class FaultDetector:
                 Event(t, "detected", detail=f"residual {kind} {residual:.3g} > "
                            f"{self._config.residual_thresholds[kind]:.3g} {unit} for {self._n} cycles"),
                 Event(t, "isolated", branch=branch,
-                           detail=f"{names[far]} {d[far]:.3g} {unit} from the DM, "
-                                  f"{names[1 - far]} {d[1 - far]:.3g} {unit}"),
+                           detail=f"{kind}{far + 1} {d[far]:.3g} {unit} from the "
+                                  f"{'DM' if kind in ('gps', 'mag') else 'held reference'}, "
+                                  f"{kind}{2 - far} {d[1 - far]:.3g} {unit}"),
                 Event(t, "identified", branch=branch, fault="hardware", sensor=names[far],
                            detail=f"residual {kind} {residual:.3g} {unit}"),
             ]
@@ -299,6 +348,35 @@ class FaultDetector:
                 Event(t, "identified", branch=branch, fault="hardware", sensor=sensor,
                            detail=f"{name} stuck: {held}")]
 
+    def _stale_path(self, t: float, silence: Mapping[str, float]) -> list[Event]:
+        """A sensor that has sent nothing while its twin kept reporting for longer than its
+        kind's limit: its branch votes a pose its own sensor no longer moves."""
+        limits = self._config.stale_after_s
+        for name, span in silence.items():
+            kind, index = name[:-1], int(name[-1]) - 1
+            limit = limits.get(kind)
+            if limit is None or index not in (0, 1):
+                continue
+            if span <= limit:
+                self._stale_armed[name] = True
+                continue
+            if not self._stale_armed.get(name, True):
+                continue   # this episode is known
+            self._stale_armed[name] = False
+            if name in self.condemned:
+                continue
+            self.condemned.add(name)
+            for q in {q for k in _STALE_EXPLAINS[kind] for q in _EXPLAINS[k]}:
+                self._armed[q] = False   # the voter's view of the same fault: one episode
+            branch = BRANCHES[index]
+            silent = (f"{name}: no sample while {kind}{2 - index} reported for {span:.2f} s "
+                      f"(limit {limit:g} s)")
+            return [Event(t, "detected", detail=silent),
+                    Event(t, "isolated", branch=branch, detail=silent),
+                    Event(t, "identified", branch=branch, fault="hardware", sensor=name,
+                          detail=f"{name} silent: {silent}")]
+        return []
+
     def _integrity_path(self, t: float, defects: Mapping[str, str | None]) -> list[Event]:
         """A KF whose covariance stays invalid for confirm_cycles: its software fault."""
         for branch in BRANCHES:
@@ -332,8 +410,7 @@ class FaultDetector:
             self._isolate[q].update(isolated)
             self._dm_wrong[q].update(a.s12 == 1.0 and a.s13 == 0.0 and a.s23 == 0.0)
         for kind, value in residuals.items():
-            filtered = self._filters[kind].update(t, np.atleast_1d(np.asarray(value, float)))
-            above = float(np.linalg.norm(filtered)) > self._config.residual_thresholds[kind]
+            above = self._filters[kind].update(t, value) > self._config.residual_thresholds[kind]
             self._residual[kind].update(above)
         for q in QUANTITIES:
             self._innovation[q].update(self._innovation_verdict(q, deviations))
@@ -373,6 +450,8 @@ class FaultDetector:
                 and innovation.count >= self._n):
             branch = str(innovation.verdict)
             detail = f"{quantity}: {branch}'s estimate left its agreeing redundant sensors"
+        elif self._pending(quantity):
+            return []   # a confirmed residual the residual path is still deciding
         elif streak.verdict is not None and streak.count >= self._n:
             branch = str(streak.verdict)
             detail = (f"{quantity}: s13={a.s13:.3f}, s23={a.s23:.3f}, |s13-s23| > "
@@ -383,6 +462,18 @@ class FaultDetector:
         self.phase, self._episode = DetectionPhase.MONITORING, None
         self._disarm(self._disagree, self._armed)
         return [isolated, self._identify(t, quantity, branch)]
+
+    def _pending(self, quantity: str) -> bool:
+        """Whether a residual that explains ``quantity`` is confirmed above its threshold and
+        has a reference to be judged against (its two sensors' deviations are finite): its
+        residual path, not the DM — which follows the vote toward the branch that moves —
+        isolates the faulty sensor (module docstring)."""
+        if not self._config.residual_detection:
+            return False
+        return any(self._residual_armed[kind] and self._residual[kind].holds(True, self._n)
+                   and all(math.isfinite(self._latest_deviations.get(f"{kind}{i}", math.nan))
+                           for i in (1, 2))
+                   for kind in QUANTITY_SENSORS[quantity] if kind in _EXPLAINS)
 
     def _identify(self, t: float, quantity: str, branch: str) -> Event:
         """SPEC §7 step 3: hardware on the most exceeded sensor, else software of the KF."""

@@ -20,6 +20,12 @@ reaction torque, ``F_i ← l_i·F_i`` (SPEC §6, eq 1.1 / 5.9), and its speed by
 ω², as the plant's steady state): an autopilot that drives a dead motor to saturation must not
 make the model roll. :meth:`DynamicModel.reset` re-initialises it (DM-mismatch reset to
 mean(KF1, KF2), SPEC §7 step 4).
+
+What the model itself says about the IMUs (:meth:`DynamicModel.specific_force`,
+:meth:`DynamicModel.angular_acceleration`): the specific force (body FRD, m/s²) and the body
+angular acceleration (rad/s²) of the last RK4 step alone — eq 2.24's thrust, drag and torques
+of the motor commands, without the pull toward the vote — the motion the accelerometers and
+gyros should have seen (the IMU residuals' reference, :mod:`.held_reference`).
 """
 
 from __future__ import annotations
@@ -31,7 +37,8 @@ import numpy as np
 
 from companion.estimation.filter_config import DynamicModelConfig
 from companion.model.filters import lowpass_gain
-from companion.model.frames import euler_from_quat, quat_from_euler, quat_multiply, wrap_pi
+from companion.model.frames import (euler_from_quat, quat_from_euler, quat_multiply,
+                                    rotate_ned_to_body, wrap_pi)
 from companion.model.params import VehicleParams
 
 _ZERO3 = (0.0, 0.0, 0.0)
@@ -90,6 +97,8 @@ class DynamicModel:
         self._velocity = [float(v) for v in velocity_ned]
         self._rates = [float(r) for r in rates_body]
         self._pose = np.array(pose, dtype=float)
+        self._specific_force = np.array([0.0, 0.0, -self.vehicle.body.gravity_m_s2])
+        self._angular_acceleration = np.zeros(3)
 
     def pose(self) -> np.ndarray:
         """The last predicted pose [x, y, z, φ, θ, ψ] (m, rad)."""
@@ -102,6 +111,17 @@ class DynamicModel:
     def rates(self) -> np.ndarray:
         """The model's body rates after the last prediction, rad/s."""
         return np.array(self._rates)
+
+    def specific_force(self) -> np.ndarray:
+        """Specific force of the last prediction's RK4 step, body FRD, m/s²: R_nbᵀ·(v̇ − g·e_z)
+        with v̇ the step's own velocity change over dt (eq 2.24's thrust and drag, no wind:
+        the model does not know it); [0, 0, −g] before the first step and on the ground."""
+        return self._specific_force.copy()
+
+    def angular_acceleration(self) -> np.ndarray:
+        """Body angular acceleration of the last prediction's RK4 step, FRD, rad/s²: the step's
+        own rate change over dt (eq 2.24's motor torques), without the pull toward the vote."""
+        return self._angular_acceleration.copy()
 
     def predict(self, voted_pose: Sequence[float], pwm_us: Sequence[float], dt: float,
                 voted_velocity: Sequence[float] | None = None) -> np.ndarray:
@@ -121,8 +141,15 @@ class DynamicModel:
         wrench, omega_r = self._wrench(pwm_us, dt)
         s0 = [*pose[:3], *self._velocity, *q0, *self._rates]
         s = self.vehicle.body.rk4_step(s0, dt, wrench, _ZERO3, _ZERO3, omega_r)
-        if s[2] >= 0.0 and s[5] >= 0.0:   # on the ground: stopped (as the plant)
+        g = self.vehicle.body.gravity_m_s2
+        if s[2] >= 0.0 and s[5] >= 0.0:   # on the ground: stopped (as the plant), held by it
             s[2], s[3], s[4], s[5] = 0.0, 0.0, 0.0, 0.0
+            self._specific_force = np.array([0.0, 0.0, -g])
+        else:
+            accel = [(b - a) / dt for a, b in zip(s0[3:6], s[3:6])]
+            self._specific_force = np.asarray(rotate_ned_to_body(
+                s[6:10], (accel[0], accel[1], accel[2] - g)), dtype=float)
+        self._angular_acceleration = np.array([(b - a) / dt for a, b in zip(s0[10:13], s[10:13])])
         self._velocity = s[3:6]
         self._rates = s[10:13]
         self._pose = np.array([s[0], s[1], s[2], *euler_from_quat(s[6:10])])

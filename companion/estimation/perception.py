@@ -14,6 +14,12 @@ Data flow per call of :meth:`Perception.step` (samples from the link, SI, NED/FR
   of Table 6.3 (sensor1 − sensor2: GPS horizontal NED position d, magnetometer heading ψ, lidar
   height z, accelerometer ẍ, ÿ and gyro φ̇, θ̇ — see :meth:`Perception._residuals`), and each
   ``identified`` / ``dm_reset`` event is answered by the configured recovery, executed here;
+  the detector's residual path also gets each sensor's deviation from its reference (GPS
+  and compass: the DM's pose; lidar, accelerometer, gyro: a :class:`HeldReference` per kind,
+  propagated by the GNSS climb rate (0 over MAVLink), the DM's specific force and its angular
+  acceleration —
+  :meth:`Perception._held_deviations`) and its stale path, per silent sensor, how long its
+  twin has reported meanwhile (:meth:`Perception._track_silence`);
 * a hardware recovery of a sensor with an absolute reference (GPS, lidar, compass) is taken
   back (``restored``, not in the thesis: ``recovery.restore_after_s`` > 0) once the sensor
   agrees with its twin *and* with the DM's prediction within half its Table 6.3 threshold for
@@ -40,6 +46,7 @@ from companion.estimation.branches import BRANCHES, branch_of, filter_of
 from companion.estimation.detector import FaultDetector
 from companion.estimation.dynamic_model import DynamicModel
 from companion.estimation.filter_config import FilterConfig
+from companion.estimation.held_reference import HeldReference
 from companion.estimation.perception_config import PerceptionConfig
 from companion.estimation.recovery import (DropBranch, Recovery, RecoveryAction, ReinitialiseFilter,
                                            ReplaceSensor, ResetDynamicModel, SwapBackupCore,
@@ -119,9 +126,20 @@ class Perception:
         self._restore_after_s = config.recovery.restore_after_s
         self._active = {"B1": True, "B2": True, "DM": True}
         self._latest: dict[tuple[str, int], Sample] = {}
+        self._previous: dict[tuple[str, int], Sample] = {}   # the sample before the latest
+        #: per sensor of B1/B2, the first and latest arrival (s, the caller's clock) of its
+        #: twin's samples since its own latest sample (the stale path; see _track_silence)
+        self._twin_since: dict[tuple[str, int], tuple[float, float]] = {}
+        self._stale_after_s = config.detector.stale_after_s
         self._ned_of: dict[int, tuple[GpsSample, np.ndarray]] = {}   # see _ned
         self._readings: dict[str, _Frozen] = {}
         self._frozen_lsb = config.detector.frozen_lsb
+        detector = config.detector
+        self._held = {kind: HeldReference(detector.residual_thresholds[kind],
+                                          detector.residual_tau_s[kind], detector.hold_fraction,
+                                          limit, detector.residual_rms)
+                      for kind, limit in detector.max_hold_s.items()}
+        self._dm_force_xy: np.ndarray | None = None   # the DM's previous body x-y specific force
         self._pwm = None if pwm_us is None else tuple(pwm_us)
         self._voted = self._pose0.copy()
         self._next_cycle: float | None = None
@@ -159,7 +177,7 @@ class Perception:
     def step(self, samples: Sequence[Sample], t: float) -> list[PerceptionOutput]:
         """Take ``samples`` (in arrival order) and run the cycles due up to ``t`` (s)."""
         for sample in samples:
-            self._take(sample)
+            self._take(sample, t)
         outputs = []
         if self._next_cycle is None:
             self._next_cycle = self._started = t
@@ -168,7 +186,8 @@ class Perception:
             self._next_cycle += self.period_s
         return outputs
 
-    def _take(self, sample: Sample) -> None:
+    def _take(self, sample: Sample, t: float) -> None:
+        """Route one sample (arrived by ``t``, s)."""
         if not finite(sample):
             self.rejected += 1   # the link rejects these; a pipeline fed otherwise is guarded too
             return
@@ -178,7 +197,11 @@ class Perception:
         kind = _KINDS.get(type(sample))
         if kind is None:
             return
+        previous = self._latest.get((kind, sample.instance))
+        if previous is not None:
+            self._previous[(kind, sample.instance)] = previous
         self._latest[(kind, sample.instance)] = sample
+        self._track_silence(kind, sample.instance, t)
         self._track_frozen(sample)
         branches = [b for b in BRANCHES if self._route[(b, kind)] == sample.instance]
         for branch in branches:
@@ -212,11 +235,14 @@ class Perception:
                    and t - self._started >= self.settle_s)
         if not settled:
             self._readings.clear()   # a frozen streak counts only while the detector runs
-        deviations = {**self._deviations(t, dm_pose), **self._innovations(t, poses)}
+        deviations = {**self._deviations(t, dm_pose), **self._held_deviations(t),
+                      **self._innovations(t, poses)}
         defects = {b: self.filters[b].covariance_defect() for b in BRANCHES
                    if b not in self._virtual and self._active[b]}
+        silence = {f"{kind}{instance + 1}": last - first
+                   for (kind, instance), (first, last) in self._twin_since.items()}
         events = (self.detector.step(t, vote.agreements, residuals, deviations, defects,
-                                     self._frozen_durations())
+                                     self._frozen_durations(), silence)
                   if settled else [])
         for event in list(events):
             response = self.recovery.respond(event)
@@ -281,6 +307,25 @@ class Perception:
             if twin is not None:
                 twin.witness(code)
 
+    def _track_silence(self, kind: str, instance: int, t: float) -> None:
+        """A sample of (``kind``, ``instance``) arrived by ``t`` (s): that sensor is not silent,
+        and its twin, if it has reported before, has been silent while this one reported. The
+        span is measured in the twin's arrivals, on the caller's clock — not in the samples'
+        stamps (each stream its own clock: a real log's GNSS fixes run seconds ahead of its
+        IMUs) nor in cycle time; and a gap of this sensor's own beyond the kind's limit starts
+        the span again (after a 3 s gap of a whole log, RAW_IMU came back one poll before
+        SCALED_IMU2: both were silent, neither is faulty)."""
+        limit = self._stale_after_s.get(kind)
+        if instance not in (0, 1) or limit is None:
+            return
+        self._twin_since.pop((kind, instance), None)
+        twin = (kind, 1 - instance)
+        if twin in self._latest:
+            first, last = self._twin_since.get(twin, (t, t))
+            if t - last > limit:
+                first = t   # this sensor was silent as long: the link's gap, not the twin's
+            self._twin_since[twin] = (first, t)
+
     def _frozen_durations(self) -> dict[str, tuple[float, float]]:
         """Per checked sensor: seconds between its first and latest readings on one code, and
         how much its twin's readings spread meanwhile, net of one LSB per axis (SI)."""
@@ -297,6 +342,23 @@ class Perception:
             return None
         return a, b
 
+    def _simultaneous(self, kind: str, t: float) -> tuple[Sample, Sample] | None:
+        """Like :meth:`_fresh`, but of the latest two samples of each instance the pair
+        nearest in time: two streams of the same rate arrive in either order (RAW_IMU and
+        SCALED_IMU2 of one instant, 0.5 ms apart on a real ArduCopter), and the latest of each
+        may be a period apart, a difference of motion (angular acceleration × 20 ms), not of
+        the sensors."""
+        pair = self._fresh(kind, t)
+        if pair is None:
+            return None
+        a, b = pair
+        candidates = [(a, b)]
+        if (a_prev := self._previous.get((kind, 0))) is not None:
+            candidates.append((a_prev, b))
+        if (b_prev := self._previous.get((kind, 1))) is not None:
+            candidates.append((a, b_prev))
+        return min(candidates, key=lambda ab: abs(ab[0].t - ab[1].t))
+
     def _residuals(self, t: float) -> dict[str, np.ndarray | float]:
         """sensor1 − sensor2 per kind of the detector's RESIDUAL_UNITS (SI, angles wrapped),
         each the measured state of Table 6.3: the GPS horizontal NED position (d; altitude is
@@ -307,7 +369,7 @@ class Perception:
         roll, pitch = self._voted[3], self._voted[4]
         if (pair := self._fresh("gps", t)) is not None:
             out["gps"] = (self._ned(pair[0]) - self._ned(pair[1]))[:2]    # Table 6.3: d
-        if (pair := self._fresh("imu", t)) is not None:
+        if (pair := self._simultaneous("imu", t)) is not None:
             out["accel"] = np.subtract(pair[0].accel[:2], pair[1].accel[:2])   # Table 6.3: ẍ, ÿ
             out["gyro"] = np.subtract(pair[0].gyro[:2], pair[1].gyro[:2])      # Table 6.3: φ̇, θ̇
         if (pair := self._fresh("mag", t)) is not None:
@@ -319,8 +381,8 @@ class Perception:
         return out
 
     def _deviations(self, t: float, dm_pose: np.ndarray) -> dict[str, float]:
-        """Each fresh absolute sensor's distance to the DM's prediction (the detector's residual
-        path): GPS horizontal position (m), lidar height (m), compass heading (rad, true)."""
+        """Each fresh GPS's and compass's distance to the DM's prediction (the detector's
+        residual path): horizontal position (m), heading (rad, true)."""
         out: dict[str, float] = {}
         roll, pitch = dm_pose[3], dm_pose[4]
         for (kind, instance), sample in self._latest.items():
@@ -329,11 +391,39 @@ class Perception:
             name = f"{kind}{instance + 1}"
             if kind == "gps":
                 out[name] = float(np.linalg.norm(self._ned(sample)[:2] - dm_pose[:2]))
-            elif kind == "lidar":
-                out[name] = abs(sample.distance_m * math.cos(roll) * math.cos(pitch) + dm_pose[2])
             elif kind == "mag":
                 heading = _heading(sample.field, roll, pitch) + self.declination_rad
                 out[name] = abs(wrap_pi(heading - dm_pose[5]))
+        return out
+
+    def _held_deviations(self, t: float) -> dict[str, float]:
+        """Each lidar's, accelerometer's and gyro's deviation from its kind's held reference
+        (held_reference.py; the detector's residual path), keyed ``lidar1``, ``accel2``,
+        ``gyro1`` …: heights (m) propagated by the mean GNSS vertical velocity (0 from
+        GPS_RAW_INT / GPS2_RAW, which carry none: the height is then held), accelerometer
+        x, y (m/s², Table 6.3's ẍ, ÿ) by the change of the DM's specific force, gyro x, y
+        (rad/s, φ̇, θ̇) by the DM's angular acceleration (eq 2.24 under the motor commands)."""
+        out: dict[str, float] = {}
+        force_xy = self.dm.specific_force()[:2]
+        last_force, self._dm_force_xy = self._dm_force_xy, force_xy
+        readings: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        if (pair := self._simultaneous("imu", t)) is not None:
+            force_change = np.zeros(2) if last_force is None else force_xy - last_force
+            readings["accel"] = (np.asarray(pair[0].accel[:2]), np.asarray(pair[1].accel[:2]),
+                                 force_change)
+            readings["gyro"] = (np.asarray(pair[0].gyro[:2]), np.asarray(pair[1].gyro[:2]),
+                                self.dm.angular_acceleration()[:2] * self.period_s)
+        if (pair := self._fresh("lidar", t)) is not None:
+            cos_tilt = math.cos(self._voted[3]) * math.cos(self._voted[4])
+            fixes = self._fresh("gps", t)
+            climb = 0.0 if fixes is None else -(fixes[0].vel_ned[2] + fixes[1].vel_ned[2]) / 2.0
+            readings["lidar"] = (np.array([pair[0].distance_m * cos_tilt]),
+                                 np.array([pair[1].distance_m * cos_tilt]),
+                                 np.array([climb * self.period_s]))
+        for kind, (first, second, change) in readings.items():
+            if kind in self._held:
+                out[f"{kind}1"], out[f"{kind}2"] = self._held[kind].update(t, first, second,
+                                                                          change)
         return out
 
     def _innovations(self, t: float, poses: Mapping[str, np.ndarray]) -> dict[str, float]:

@@ -29,6 +29,10 @@ RESIDUAL_UNITS = {"gps": "m", "mag": "deg", "lidar": "m", "accel": "m_s2", "gyro
 
 #: sensor kinds whose readings are checked for freezing (noisy enough never to repeat exactly)
 FROZEN_KINDS = ("lidar", "gyro", "accel")
+#: residual kinds isolated against a held reference (held_reference.py), not the DM's pose
+HELD_KINDS = ("lidar", "accel", "gyro")
+#: sensor kinds whose silence is checked (the fault vocabulary's sensor families)
+STALE_KINDS = ("imu", "gps", "mag", "lidar")
 
 HARDWARE_RECOVERIES = ("sol1", "sol2", "sol3")
 SOFTWARE_RECOVERIES = ("sol1", "sol2", "sol2_virtual", "sol3")
@@ -81,6 +85,17 @@ class DetectorConfig:
     #: per FROZEN_KINDS, one LSB of the reading's wire encoding (m, rad/s, m/s²): readings are
     #: compared in these units (detector.py "frozen path")
     frozen_lsb: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
+    #: beyond the thesis (detector.py "stale path"): per STALE_KINDS, seconds without a sample
+    #: after which a sensor whose twin still reports is faulty; absent = not checked
+    stale_after_s: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
+    #: beyond the thesis (held_reference.py): the lidar, accelerometer and gyro references are
+    #: held when the two sensors' readings differ by more than this fraction of the threshold…
+    hold_fraction: float = 0.5
+    #: beyond the thesis (detector.py ResidualFilter): the filtered residuals are RMS, not means
+    residual_rms: bool = False
+    #: … for at most this long (s), per HELD_KINDS (absent: the kind is not held, its deviations
+    #: are NaN and the voter's DM test isolates it, as in the thesis)
+    max_hold_s: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
 
 
 @dataclass(frozen=True)
@@ -120,6 +135,9 @@ def _read_detector(table: ConfigTable) -> DetectorConfig:
     cycles = table.integer("confirm_cycles", 1, 1000)
     residual_detection = table.boolean("residual_detection", default=False)
     covariance_check = table.boolean("covariance_check", default=False)
+    residual_rms = table.boolean("residual_rms", default=False)
+    hold_fraction = table.number("hold_fraction", 0.0, 1.0, lo_open=True,
+                                 default=DetectorConfig.hold_fraction)
     th_table = table.section("residual_threshold")
     tau_table = table.section("residual_tau_s")
     thresholds: dict[str, float] = {}
@@ -145,10 +163,26 @@ def _read_detector(table: ConfigTable) -> DetectorConfig:
         frozen_table.finish()
         span_table.finish()
         lsb_table.finish()
+    hold_table = table.table("max_hold_s", optional=True)
+    max_hold: dict[str, float] = {}
+    if hold_table is not None:
+        for kind in HELD_KINDS:
+            if hold_table.has(kind):
+                max_hold[kind] = hold_table.number(kind, 0.0, 60.0, lo_open=True)
+        hold_table.finish()
+    stale_table = table.table("stale_after_s", optional=True)
+    stale: dict[str, float] = {}
+    if stale_table is not None:
+        for kind in STALE_KINDS:
+            if stale_table.has(kind):
+                stale[kind] = stale_table.number(kind, 0.0, 60.0, lo_open=True)
+        stale_table.finish()
     table.finish()
     return DetectorConfig(epsilon, cycles, MappingProxyType(thresholds), MappingProxyType(taus),
                           residual_detection, covariance_check, MappingProxyType(frozen),
-                          MappingProxyType(spans), MappingProxyType(lsbs))
+                          MappingProxyType(spans), MappingProxyType(lsbs), stale_after_s=MappingProxyType(stale),
+                          hold_fraction=hold_fraction, residual_rms=residual_rms,
+                          max_hold_s=MappingProxyType(max_hold))
 
 
 def _read_recovery(table: ConfigTable) -> RecoveryConfig:
