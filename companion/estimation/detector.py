@@ -297,6 +297,8 @@ class FaultDetector:
             self._residual_armed[kind] = False
             if names[far] in self.condemned:
                 continue   # already identified and recovered
+            if names[1 - far] in self.condemned:
+                continue   # the pair's disagreement is its identified twin's fault, not evidence
             self.condemned.add(names[far])
             for q in quantities:
                 self._armed[q] = False   # the voter's view of the same fault: one episode

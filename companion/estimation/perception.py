@@ -465,8 +465,13 @@ class Perception:
             residual = residuals.get(kind)
             deviation = deviations.get(sensor, math.nan)
             limit = 0.5 * thresholds[kind]
+            # a sensor still on one code for its frozen limit is not healthy, however close
+            # that code is to its twin (a stuck lidar while the vehicle hovers at its height)
+            reading = self._readings.get(sensor)
+            frozen_s = self.detector.config.frozen_after_s.get(kind, math.inf)
             healthy = (residual is not None and float(np.linalg.norm(residual)) <= limit
-                       and deviation <= limit)
+                       and deviation <= limit
+                       and not (reading is not None and reading.last - reading.since >= frozen_s))
             if not healthy:
                 self._restorable[sensor] = (action, None)
                 continue

@@ -116,6 +116,18 @@ def test_residual_path_isolates_imu_and_lidar_by_their_held_deviations(
     assert events[2].branch == ("B1" if sensor.endswith("1") else "B2")
 
 
+def test_a_pair_whose_one_sensor_is_identified_blames_not_the_other() -> None:
+    """lidar1 already identified (condemned, e.g. stuck), then the pair's residual confirmed
+    with lidar2 the farther from the held reference (the vehicle climbs; the stuck lidar1
+    stays near a reference held level). Pass: no event at all — the disagreement is the
+    identified twin's fault (perception_lidar1_stuck, seed 3, named the healthy lidar2 0.9 s
+    into its climb without this rule)."""
+    det = FaultDetector(DEFAULT)
+    det.condemned.add("lidar1")
+    events = _run(det, 4 * N, {"lidar": 0.9}, {"lidar1": 0.1, "lidar2": 0.8})
+    assert events == []
+
+
 def test_the_dm_isolation_waits_for_a_held_decision() -> None:
     """s12 = 0 on pitch with the DM siding with B1 (s13 = 1, s23 = 0) while the accelerometer
     residual is confirmed and the held reference cannot yet tell (0.3 vs 0.28 m/s²): pass when
