@@ -451,10 +451,15 @@ def said(sim) -> list[tuple]:
 
 
 def land_and_disarm(sim: SimParams, timeout_s: float = 40.0) -> bool:
-    """Bring the vehicle down (LAND) and wait for it to disarm."""
-    if sim.armed():
-        set_mode(sim, "LAND")
-        return sim.wait(lambda: sim.armed() is False, timeout_s)
+    """Bring the vehicle down (LAND, re-sent every 5 s while it is armed and not in LAND) and
+    wait for it to disarm."""
+    deadline = time.monotonic() + timeout_s
+    while sim.armed():
+        if time.monotonic() >= deadline:
+            return False
+        if sim.custom_mode() != COPTER["LAND"]:
+            set_mode(sim, "LAND")
+        sim.wait(lambda: sim.armed() is False, min(5.0, deadline - time.monotonic()))
     return True
 
 
@@ -493,14 +498,28 @@ def _on_the_ground(holder: list[ArduCopter], model: str, speedup: float | None =
     ``speedup``, by default :data:`SPEEDUP`, or restarted if dead) on the ground, disarmed,
     with a SERIAL1 connection; afterwards every fault in FAULT_FREE that a test set is cleared
     and the vehicle landed."""
-    if not holder or not holder[-1].alive:
+    def start() -> None:
         holder.append(ArduCopter(model, speedup=SPEEDUP if speedup is None else speedup,
                                  **launch))
+
+    if not holder or not holder[-1].alive:
+        start()
     copter = holder[-1]
     sim = SimParams(copter.serial1_url, lambda: copter.alive)
     try:
         assert sim.wait(lambda: sim.heartbeat is not None, 30), "no HEARTBEAT on SERIAL1"
-        assert land_and_disarm(sim), "the vehicle would not land and disarm"
+        if not land_and_disarm(sim):
+            # one stuck autopilot (seen once in CI: armed for minutes after a LAND, cause not
+            # found) must not fail every later test: this one gets a fresh autopilot
+            hb = sim.heartbeat
+            print(f"HARNESS: vehicle would not land and disarm (mode {hb.custom_mode}, "
+                  f"base_mode {hb.base_mode}): restarting the autopilot")
+            sim.close()
+            copter.kill()
+            start()
+            copter = holder[-1]
+            sim = SimParams(copter.serial1_url, lambda: copter.alive)
+            assert sim.wait(lambda: sim.heartbeat is not None, 30), "no HEARTBEAT on SERIAL1"
         yield copter, sim
     finally:
         if copter.alive:
