@@ -345,10 +345,7 @@ class FaultDetector:
         seconds, twin_span = frozen_s[name]
         held = (f"{name} reading unchanged for {seconds:.2f} s (limit {limits[kind]:g} s) while "
                 f"its twin's spread {twin_span:.3g}")
-        return [Event(t, "detected", detail=held),
-                Event(t, "isolated", branch=branch, detail=held),
-                Event(t, "identified", branch=branch, fault="hardware", sensor=sensor,
-                           detail=f"{name} stuck: {held}")]
+        return _sensor_fault(t, branch, sensor, held, f"{name} stuck: {held}")
 
     def _stale_path(self, t: float, silence: Mapping[str, float]) -> list[Event]:
         """A sensor that has sent nothing while its twin kept reporting for longer than its
@@ -373,10 +370,7 @@ class FaultDetector:
             branch = BRANCHES[index]
             silent = (f"{name}: no sample while {kind}{2 - index} reported for {span:.2f} s "
                       f"(limit {limit:g} s)")
-            return [Event(t, "detected", detail=silent),
-                    Event(t, "isolated", branch=branch, detail=silent),
-                    Event(t, "identified", branch=branch, fault="hardware", sensor=name,
-                          detail=f"{name} silent: {silent}")]
+            return _sensor_fault(t, branch, name, silent, f"{name} silent: {silent}")
         return []
 
     def _integrity_path(self, t: float, defects: Mapping[str, str | None]) -> list[Event]:
@@ -512,3 +506,12 @@ class FaultDetector:
         for q, streak in streaks.items():
             if streak.verdict is True:
                 armed[q] = False
+
+
+def _sensor_fault(t: float, branch: str, sensor: str, why: str, identified: str) -> list[Event]:
+    """A sensor's hardware fault found by one path at once: detected and isolated to
+    ``branch`` for ``why``, identified on ``sensor`` with the detail ``identified``."""
+    return [Event(t, "detected", detail=why),
+            Event(t, "isolated", branch=branch, detail=why),
+            Event(t, "identified", branch=branch, fault="hardware", sensor=sensor,
+                  detail=identified)]

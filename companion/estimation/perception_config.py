@@ -10,7 +10,7 @@ documented in ``configs/perception/thesis.toml``.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
@@ -163,26 +163,25 @@ def _read_detector(table: ConfigTable) -> DetectorConfig:
         frozen_table.finish()
         span_table.finish()
         lsb_table.finish()
-    hold_table = table.table("max_hold_s", optional=True)
-    max_hold: dict[str, float] = {}
-    if hold_table is not None:
-        for kind in HELD_KINDS:
-            if hold_table.has(kind):
-                max_hold[kind] = hold_table.number(kind, 0.0, 60.0, lo_open=True)
-        hold_table.finish()
-    stale_table = table.table("stale_after_s", optional=True)
-    stale: dict[str, float] = {}
-    if stale_table is not None:
-        for kind in STALE_KINDS:
-            if stale_table.has(kind):
-                stale[kind] = stale_table.number(kind, 0.0, 60.0, lo_open=True)
-        stale_table.finish()
+    max_hold = _seconds_per_kind(table, "max_hold_s", HELD_KINDS)
+    stale = _seconds_per_kind(table, "stale_after_s", STALE_KINDS)
     table.finish()
     return DetectorConfig(epsilon, cycles, MappingProxyType(thresholds), MappingProxyType(taus),
                           residual_detection, covariance_check, MappingProxyType(frozen),
-                          MappingProxyType(spans), MappingProxyType(lsbs), stale_after_s=MappingProxyType(stale),
-                          hold_fraction=hold_fraction, residual_rms=residual_rms,
-                          max_hold_s=MappingProxyType(max_hold))
+                          MappingProxyType(spans), MappingProxyType(lsbs),
+                          stale_after_s=MappingProxyType(stale), hold_fraction=hold_fraction,
+                          residual_rms=residual_rms, max_hold_s=MappingProxyType(max_hold))
+
+
+def _seconds_per_kind(table: ConfigTable, name: str, kinds: Sequence[str]) -> dict[str, float]:
+    """The optional sub-table ``name`` of per-kind durations (s, in (0, 60]): the kinds it
+    names; an unknown key is an error naming it."""
+    sub = table.table(name, optional=True)
+    if sub is None:
+        return {}
+    out = {kind: sub.number(kind, 0.0, 60.0, lo_open=True) for kind in kinds if sub.has(kind)}
+    sub.finish()
+    return out
 
 
 def _read_recovery(table: ConfigTable) -> RecoveryConfig:
