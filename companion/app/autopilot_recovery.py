@@ -75,7 +75,9 @@ is there when the autopilot reported ``FTC_MIX_LD`` (read at the start with the 
 parameters); otherwise nothing is sent and the request is ``refused``. After the echo of
 ``FTC_MIX``, ``FTC_MIX_LD`` is read every ``confirm_s`` until it shows the mask — then the
 ``recovered`` event names the motors, the ArduPilot outputs and the entry — or, after
-``confirm_timeout_s``, ``refused``. Not restored in flight (a failed motor does not come back);
+``confirm_timeout_s``, ``refused``. A yaw-free entry (a combination with no hover under yaw
+control, which the motor guard asks for with its LAND) goes the same way; its ``recovered``
+event says that yaw is given up. Not restored in flight (a failed motor does not come back);
 FTC_MIX is set back (normally to 0, the nominal matrix) when the run ends, after the landing.
 
 Each action taken is a ``recovered`` event, each one taken back a ``restored`` event (``extra``:
@@ -95,7 +97,7 @@ import numpy as np
 from companion.config import load_toml
 from companion.control.ardupilot_mixer import (LOADED_PARAM, MIX_PARAM, failure_mask,
                                                vehicle_table)
-from companion.control.mixing import MixingEntry
+from companion.control.mixing import MixingEntry, YawFreeEntry
 from companion.estimation.perception import PerceptionOutput
 from companion.events import Event
 from companion.link.commands import Command, ParamRead, ParamSet
@@ -219,7 +221,7 @@ class _ParamWrite:
 class _MixerRequest:
     """An entry sent as FTC_MIX = ``mask`` at ``since`` (s), awaiting FTC_MIX_LD = ``mask``."""
 
-    entry: MixingEntry
+    entry: MixingEntry | YawFreeEntry
     mask: int
     since: float
     last_read_s: float = -math.inf
@@ -294,7 +296,7 @@ class AutopilotRecovery:
         commands += self._confirm_mixer(t, params, events)
         return commands, events
 
-    def mixer(self, t: float, entry: MixingEntry | None) -> list[Event]:
+    def mixer(self, t: float, entry: MixingEntry | YawFreeEntry | None) -> list[Event]:
         """Have ArduPilot's mixer fly ``entry`` (the motor guard's, module docstring; None: the
         matrix as it is). The PARAM_SET goes out with the next :meth:`step`; the events of a
         refusal now, the ``recovered`` one once FTC_MIX_LD shows the entry."""
@@ -584,13 +586,12 @@ class AutopilotRecovery:
         motors = sorted(request.entry.failed)
         if params.get(LOADED_PARAM) == request.mask:
             self._mix = None
-            entry = request.entry
             events.append(self._mixer_event(t, "recovered", request, (
-                f"ArduPilot's mixer on the table entry for failed motors {motors} (SERVO "
-                f"{self._servos(motors)}, class {entry.symmetry_class}, "
-                f"{'controllable' if entry.controllable else 'not controllable in every axis'}"
-                f"): PARAM_SET {MIX_PARAM}=0x{request.mask:02X}, {LOADED_PARAM} echoed it "
-                f"{t - request.since:.2f} s after the request"), "loaded"))
+                f"ArduPilot's mixer on the {_described(request.entry)} for failed motors "
+                f"{motors} (SERVO {self._servos(motors)}): PARAM_SET {MIX_PARAM}="
+                f"0x{request.mask:02X}, {LOADED_PARAM} echoed it {t - request.since:.2f} s "
+                "after the request"),
+                "yaw-free" if isinstance(request.entry, YawFreeEntry) else "loaded"))
             return []
         if t - request.since > self.config.confirm_timeout_s:
             self._mix = None
@@ -631,6 +632,15 @@ class AutopilotRecovery:
 def _echoed(seen: float | None, value: float) -> bool:
     """Whether a PARAM_VALUE ``seen`` shows ``value`` (float32 on the wire)."""
     return seen is not None and math.isclose(seen, value, rel_tol=1e-6, abs_tol=1e-6)
+
+
+def _described(entry: MixingEntry | YawFreeEntry) -> str:
+    """What a mixer entry is, for its ``recovered`` event."""
+    if isinstance(entry, YawFreeEntry):
+        return (f"yaw-free entry (yaw given up: thrust, roll and pitch only, residual yaw "
+                f"torque {entry.yaw_torque_nm:+.3f} N·m)")
+    return (f"table entry (class {entry.symmetry_class}, "
+            f"{'controllable' if entry.controllable else 'not controllable in every axis'})")
 
 
 def _motor_list(motors: Sequence[int]) -> str:

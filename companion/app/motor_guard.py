@@ -21,9 +21,13 @@ The decision is taken once: later detections add events but no second command.
 
 On a vehicle with an offline mixing table (the Modulo-X8's, :mod:`companion.control.mixing`)
 every detection also updates :attr:`MotorGuard.mixing`, the feasible table entry of the motors
-failed so far (kept when a later combination has none: the policy lands then); the core hands
-it to the recovery layer, which loads it into ArduPilot's mixer through the FTC script
-(:class:`~companion.app.autopilot_recovery.AutopilotRecovery`, ``[mixer]``).
+failed so far; the core hands it to the recovery layer, which loads it into ArduPilot's mixer
+through the FTC script (:class:`~companion.app.autopilot_recovery.AutopilotRecovery`,
+``[mixer]``). A combination the table marks infeasible makes the policy land; if it can still
+hover with yaw given up (:func:`~companion.control.mixing.yaw_free_entry`: 18 of the X8's 86)
+the entry becomes its yaw-free one, so that the LAND flies on it — level, spinning —, and the
+``fallback`` event says so; otherwise the last feasible entry is kept (the healthy motors
+cannot carry the weight even without yaw control: nothing better to load).
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ from collections.abc import Sequence
 from dataclasses import replace
 
 from companion.control.ardupilot_mixer import vehicle_table
-from companion.control.mixing import MixingEntry
+from companion.control.mixing import MixingEntry, MixingTable, YawFreeEntry, yaw_free_entry
 from companion.estimation.motor_fdi import MotorFdi
 from companion.estimation.motor_fdi_config import MotorFdiConfig
 from companion.estimation.motor_response import Response, ResponsePolicy
@@ -56,11 +60,13 @@ class MotorGuard:
             raise ValueError(f"{config.source}: [response] mode {mode!r} is not one of "
                              + ", ".join(COPTER_MODES))
         self.fdi = MotorFdi(vehicle, config)
-        self.policy = ResponsePolicy(vehicle, config.response, config.decision,
-                                     vehicle_table(vehicle))
+        self._vehicle = vehicle
+        self._table: MixingTable | None = vehicle_table(vehicle)
+        self.policy = ResponsePolicy(vehicle, config.response, config.decision, self._table)
         self.response: Response | None = None     # the latest evaluation, None before any
         self.decided: Response | None = None      # the one that commanded, once
-        self.mixing: MixingEntry | None = None    # the table entry to fly with (None: nominal)
+        # the table entry to fly with (None: nominal), or the yaw-free one (module docstring)
+        self.mixing: MixingEntry | YawFreeEntry | None = None
 
     def step(self, samples: Sequence[Sample], t: float) -> tuple[list[Event], Command | None]:
         """Feed ``samples`` (accepted by the link) at run time ``t`` (s); the new events and
@@ -70,18 +76,32 @@ class MotorGuard:
         if not detections:
             return events, None
         self.response = response = self.policy.evaluate(self.fdi.effectiveness)
-        if response.mixing is not None:
-            self.mixing = response.mixing
+        degraded = None if response.mixing is not None else self._yaw_free(response)
+        if response.mixing is not None or degraded is not None:
+            self.mixing = response.mixing or degraded
         if response.action == "report" or self.decided is not None:
             return events, None
         self.decided = response
+        mixer = "" if degraded is None else (
+            f"; mixer: the yaw-free entry for motors {sorted(degraded.failed)} requested, yaw "
+            f"given up (thrust, roll and pitch only; residual yaw torque "
+            f"{degraded.yaw_torque_nm:+.3f} N·m, yaw-free thrust margin "
+            f"{degraded.thrust_margin:.2f})")
         events.append(Event(round(t, 4), "fallback", fault="motor",
                             detail=(f"motor response {response.action}: {response.reason} "
                                     f"(failed motors {list(response.failed_motors)}, thrust "
                                     f"margin {response.thrust_margin:.2f}); mode "
-                                    f"{response.mode} commanded")))
+                                    f"{response.mode} commanded{mixer}")))
         assert response.mode is not None           # land → LAND; mode → the configured one
         return events, SetMode(response.mode)
+
+    def _yaw_free(self, response: Response) -> YawFreeEntry | None:
+        """The yaw-free entry of the failed motors when the table marks them infeasible."""
+        failed = frozenset(response.failed_motors)
+        entry = None if self._table is None else self._table.entries.get(failed)
+        if entry is None or entry.feasible:
+            return None
+        return yaw_free_entry(self._vehicle, failed)
 
 
 def _on_run_clock(event: Event, t: float) -> Event:

@@ -42,6 +42,16 @@ healthy motors cannot span the axes: 6 of the 8 feasible quadruples). A failed m
 factors are 0. (``offset`` has no place in ArduPilot's linear mixer and is not needed: the
 throttle factors carry the hover point.)
 
+**Yaw-free entries** (:func:`companion.control.mixing.yaw_free_entry`: 18 of the table's 86
+infeasible combinations, e.g. 1&4&5): throttle ``F_i / F_hover`` of the entry's yaw-free hover
+(the weight with zero roll and pitch torque at the lowest peak, 2.0·F_hover on four motors,
+one per arm), roll and pitch the τx, τy columns of the reallocation of B's thrust, roll and
+pitch rows about it (scaled as above), **yaw factors 0**: at that hover no motor can move to
+lessen the residual yaw torque without going above the peak (the yaw-free hover already has
+the least residual at that peak), so a yaw column would only spend roll/pitch headroom; the
+vehicle spins and ArduPilot's yaw controller has nothing to act on. The companion asks for
+such an entry together with its LAND (:mod:`companion.app.motor_guard`).
+
 **Failure mask** (the protocol): bit k−1 set = ArduPilot motor k failed, where ArduPilot motor
 k is the SERVO output with function "Motor k" (``ftc_mixer.parm`` sets SERVOk_FUNCTION =
 32 + k, so it is SERVOk); our motor i is ArduPilot motor ``servo_channels[i−1]``
@@ -54,7 +64,8 @@ loads the nominal matrix and sets both to 0 (a request stored by a previous flig
 applied); every :data:`PERIOD_MS` it reads FTC_MIX and, when it changed, loads that entry's
 factors (``Motors_dynamic:load_factors``), sets FTC_MIX_LD and says
 ``FTC mix 0x11 loaded (off 1,5)`` (STATUSTEXT), or refuses a mask it has no entry for
-(``FTC mix 0x07 refused ...``, the loaded matrix kept). Its update runs under ``pcall``.
+(``FTC mix 0x07 refused ...``, the loaded matrix kept); a yaw-free entry says so:
+``FTC mix 0x45 loaded yaw-free (off 1,3,7)``. Its update runs under ``pcall``.
 
 Regenerate (e.g. for SITL)::
 
@@ -71,7 +82,8 @@ import numpy as np
 from scipy.optimize import linprog
 
 from companion.control.allocation import Allocator
-from companion.control.mixing import VEHICLE, MixingEntry, MixingTable, reallocation
+from companion.control.mixing import (VEHICLE, YAW_FREE_AXES, MixingEntry, MixingTable,
+                                      YawFreeEntry, reallocation, yaw_free_entries)
 from companion.model.params import VehicleParams
 from companion.model.servo_map import ServoMap
 
@@ -89,15 +101,17 @@ PERIOD_MS = 50
 SCRIPT_PATH, PARM_PATH = Path("scripts") / "ftc_mixer.lua", Path("ftc_mixer.parm")
 #: decimals of the factors in the script (ArduPilot stores them as float32)
 DECIMALS = 5
-#: AP_Scripting's heap (bytes): the script needs 112 kB while it loads on ArduCopter 4.7 SITL
-#: (120000 fits, 100000 does not: README "Octorotor FTC on ArduPilot")
+#: AP_Scripting's heap (bytes): on ArduCopter 4.7 SITL the script's largest use (SCR_DEBUG_OPTS
+#: 2) is 129161 bytes with its 18 yaw-free entries, 112440 without them (then 120000 fitted
+#: and 100000 did not: README "Octorotor FTC on ArduPilot")
 SCRIPT_HEAP_BYTES = 204800
 
 
 @dataclass(frozen=True)
 class ArduPilotFactors:
     """One mixing entry in ArduPilot's form: the failure mask, the failed motors (thesis
-    numbering) and the four factors per ArduPilot motor (index k−1 = Motor k, normalised)."""
+    numbering), the four factors per ArduPilot motor (index k−1 = Motor k, normalised) and
+    whether it is a yaw-free entry (its yaw factors all 0, module docstring)."""
 
     mask: int
     failed: frozenset[int]
@@ -105,6 +119,7 @@ class ArduPilotFactors:
     pitch: tuple[float, ...]
     yaw: tuple[float, ...]
     throttle: tuple[float, ...]
+    yaw_free: bool = False
 
 
 def vehicle_table(vehicle: VehicleParams) -> MixingTable | None:
@@ -172,6 +187,23 @@ def ardupilot_factors(vehicle: VehicleParams, entry: MixingEntry,
     return ArduPilotFactors(failure_mask(entry.failed, servo_map), entry.failed, *columns)
 
 
+def yaw_free_factors(vehicle: VehicleParams, entry: YawFreeEntry,
+                     nominal: MixingEntry) -> ArduPilotFactors:
+    """A yaw-free entry's factors in ``vehicle``'s ArduPilot motor order (module docstring)."""
+    hover = np.array(entry.hover_n)
+    healthy = np.array([i + 1 not in entry.failed for i in range(vehicle.n_motors)])
+    b = vehicle.effectiveness_matrix()[:YAW_FREE_AXES]
+    wrench = np.r_[vehicle.weight_n, np.zeros(YAW_FREE_AXES - 1)]
+    p, _ = reallocation(b, hover, healthy, np.zeros(vehicle.n_motors),
+                        np.full(vehicle.n_motors, vehicle.rotor.f_max_n), wrench)
+    torque = p[:, 1:] * _scales(nominal)[:YAW_FREE_AXES - 1]
+    columns = [vehicle.servo_map.to_servo(np.round(col, 12) + 0.0)
+               for col in (*torque.T, np.zeros(vehicle.n_motors),
+                           hover / vehicle.hover_thrusts_n())]
+    return ArduPilotFactors(failure_mask(entry.failed, vehicle.servo_map), entry.failed,
+                            *columns, yaw_free=True)
+
+
 def script_factors(vehicle: VehicleParams, table: MixingTable) -> list[ArduPilotFactors]:
     """The nominal entry, then every feasible entry of ``table`` in the table's order."""
     nominal = table.nominal
@@ -179,21 +211,34 @@ def script_factors(vehicle: VehicleParams, table: MixingTable) -> list[ArduPilot
             for e in (nominal, *table.entries.values()) if e.feasible]
 
 
+def yaw_free_script_factors(vehicle: VehicleParams,
+                            table: MixingTable) -> list[ArduPilotFactors]:
+    """Every yaw-free entry of ``table``'s infeasible combinations, in the table's order."""
+    return [yaw_free_factors(vehicle, e, table.nominal)
+            for e in yaw_free_entries(vehicle, table).values()]
+
+
 def _number(x: float) -> str:
     text = f"{x:.{DECIMALS}f}".rstrip("0").rstrip(".")
     return "0" if text in ("", "-0") else text
 
 
-def lua_script(vehicle: VehicleParams, table: MixingTable) -> str:
-    """The text of ``scripts/ftc_mixer.lua`` for ``vehicle`` (module docstring)."""
+def lua_script(vehicle: VehicleParams, table: MixingTable, *, yaw_free: bool = True) -> str:
+    """The text of ``scripts/ftc_mixer.lua`` for ``vehicle`` (module docstring); ``yaw_free``
+    False leaves the yaw-free entries out (the script then refuses those masks, as before
+    they existed: the comparison flight of tests/ardupilot/test_octa_mixer.py)."""
     servo_map = vehicle.servo_map
     n = max(servo_map.channels)
     rows = []
-    for f in script_factors(vehicle, table):
+    degraded = yaw_free_script_factors(vehicle, table) if yaw_free else []
+    for f in (*script_factors(vehicle, table), *degraded):
         values = ",".join(_number(v) for v in (*f.roll, *f.pitch, *f.yaw, *f.throttle))
         failed = ",".join(map(str, sorted(f.failed))) or "none"
-        rows.append(f"  [0x{f.mask:02X}] = {{{values}}},  -- our motors failed: {failed}")
-    return _LUA.format(vehicle=vehicle.name, n=n, count=len(rows), key=PARAM_TABLE_KEY,
+        kind = " (yaw-free)" if f.yaw_free else ""
+        rows.append(f"  [0x{f.mask:02X}] = {{{values}}},  -- our motors failed: {failed}{kind}")
+    marks = "".join(f"[0x{f.mask:02X}] = true, " for f in degraded)
+    return _LUA.format(vehicle=vehicle.name, n=n, count=len(rows), free=len(degraded),
+                       yaw_free=f"{{{marks.rstrip(', ')}}}", key=PARAM_TABLE_KEY,
                        period=PERIOD_MS, mix=MIX_PARAM, loaded=LOADED_PARAM,
                        prefix=MIX_PARAM.split("_")[0] + "_",
                        mix_suffix=MIX_PARAM.split("_", 1)[1],
@@ -217,14 +262,16 @@ def parm_file(vehicle: VehicleParams) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_files(vehicle: VehicleParams, table: MixingTable, out: Path) -> tuple[Path, Path]:
-    """Write the script and the parameter file under ``out``; their paths."""
+def write_files(vehicle: VehicleParams, table: MixingTable, out: Path, *,
+                yaw_free: bool = True) -> tuple[Path, Path]:
+    """Write the script (``yaw_free``: :func:`lua_script`'s) and the parameter file under
+    ``out``; their paths."""
     if vehicle.frame != "x8" or table.vehicle != vehicle.name:
         raise ValueError(f"the mixing table is {table.vehicle!r}'s (x8); vehicle "
                          f"{vehicle.name!r} is a {vehicle.frame!r} frame")
     script, parm = out / SCRIPT_PATH, out / PARM_PATH
     script.parent.mkdir(parents=True, exist_ok=True)
-    script.write_text(lua_script(vehicle, table), encoding="utf-8")
+    script.write_text(lua_script(vehicle, table, yaw_free=yaw_free), encoding="utf-8")
     parm.write_text(parm_file(vehicle), encoding="utf-8")
     return script, parm
 
@@ -243,6 +290,8 @@ _LUA = """\
 -- (Motors_dynamic:load_factors) and set {loaded}, with the STATUSTEXT "FTC mix 0x11 loaded
 -- (off 1,5)"; a mask with no entry is refused ("FTC mix 0x.. refused") and the loaded matrix
 -- kept. A script that never hears from the companion stays on the nominal matrix.
+-- Yaw-free entries (YAW_FREE; combinations with no hover under yaw control): thrust, roll and
+-- pitch only, yaw factors 0, "FTC mix 0x45 loaded yaw-free (off 1,3,7)".
 -- Factors per entry: roll[1..{n}], pitch[1..{n}], yaw[1..{n}], throttle[1..{n}] (ArduPilot motor order).
 
 local N = {n}
@@ -250,6 +299,7 @@ local PERIOD_MS = {period}
 local F = {{
 {entries}
 }}
+local YAW_FREE = {yaw_free}
 
 assert(param:add_table({key}, "{prefix}", 2), "FTC: parameter table {prefix} not created")
 assert(param:add_param({key}, 1, "{mix_suffix}", 0), "FTC: {mix} not created")
@@ -286,7 +336,7 @@ motors:set_frame_string("FTC mixer {vehicle}")
 mix:set_and_save(0)
 loaded:set(0)
 local current, requested = 0, 0
-gcs:send_text(6, "FTC mix: {count} entries, nominal loaded")
+gcs:send_text(6, "FTC mix: {count} entries ({free} yaw-free), nominal loaded")
 
 local function update()
   local value = mix:get()
@@ -301,7 +351,8 @@ local function update()
   current = mask
   loaded:set(mask)
   local which = mask == 0 and "nominal" or ("off " .. off(mask))
-  gcs:send_text(5, string.format("FTC mix 0x%02X loaded (%s)", mask, which))
+  local how = YAW_FREE[mask] and "loaded yaw-free" or "loaded"
+  gcs:send_text(5, string.format("FTC mix 0x%02X %s (%s)", mask, how, which))
 end
 
 local function protected()

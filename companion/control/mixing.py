@@ -57,6 +57,18 @@ three classes, without 1&3&6&8.)
 Counts for the Modulo-X8: 76 of the 162 combinations feasible (all 8 single and 28 double
 failures, 32 of 56 triples, 8 of 70 quadruples), 34 of them controllable.
 
+Yaw-free entries (not in the data file: derived on demand by :func:`yaw_free_entry`, the same
+code for the companion and ``ftc ardupilot-script``). "Infeasible" above means no hover with
+roll, pitch *and* yaw control. Of the 86 infeasible combinations, 18 can still hover if yaw is
+given up: the healthy motors give the weight with zero roll and pitch torque — the largest
+such thrust is 1.147 of the weight for all 18 (four motors at f_max = 2.29·F_hover) — but
+not with zero yaw torque as well; the other 68 give at most 0.574 of the weight with zero roll
+and pitch torque, so that no allocation can keep them from falling. A yaw-free entry is
+made when that thrust margin is at least :data:`YAW_FREE_MIN_MARGIN`; its hover is the
+zero-roll/pitch-torque hover with the lowest peak motor (the headroom the flown entries keep,
+``companion/control/ardupilot_mixer.py``), and of those the one with the least residual yaw
+torque, which then spins the vehicle: yaw is given up.
+
 Regenerate the data file with::
 
     python -m companion.control.mixing --out companion/control/data/x8_mixing.json
@@ -80,7 +92,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import linprog
 
-from companion.control.allocation import N_VIRTUAL, Allocator
+from companion.control.allocation import Allocator
 from companion.model.airframe import Airframe, weighted_pseudo_inverse
 from companion.model.params import VehicleParams, load_named_vehicle
 
@@ -96,6 +108,14 @@ DECIMALS = 12
 AUTHORITY_DECIMALS = 6
 #: Order of the six torque-authority values.
 AUTHORITY_AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
+#: The least yaw-free thrust margin (largest thrust with zero roll/pitch torque / weight) that
+#: makes an infeasible combination a yaw-free entry: the response policy's default
+#: ``min_thrust_margin`` (configs/fdi/motor.toml), 10 % above the weight for climbing and for
+#: the roll/pitch control on top of the hover. The 18 combinations that can hover yaw-free at
+#: all have 1.147, the other 68 of the 86 infeasible ones 0.574 (module docstring).
+YAW_FREE_MIN_MARGIN = 1.1
+#: Rows of B kept when yaw is given up: thrust, roll and pitch torque.
+YAW_FREE_AXES = 3
 
 # The point group C4v of the square of arms as 2×2 maps of (x, y): rotations by 0°, 90°, 180°
 # and 270° about z_body, and the mirrors in the x–z, y–z and the two diagonal planes.
@@ -267,6 +287,85 @@ class MixingTable:
         return len({e.symmetry_class for e in self.entries.values()})
 
 
+@dataclass(frozen=True)
+class YawFreeEntry:
+    """A combination the table marks infeasible that hovers with yaw given up (module
+    docstring; motors numbered as the thesis).
+
+    ``hover_n``: per-motor thrust (N, our order; 0 for a failed motor) giving the weight with
+    zero roll and pitch torque; ``yaw_torque_nm``: the yaw torque it leaves (N·m, FRD, +
+    clockwise seen from above), which nothing counters; ``thrust_margin``: the largest thrust
+    with zero roll and pitch torque / weight (≥ :data:`YAW_FREE_MIN_MARGIN`).
+    """
+
+    failed: frozenset[int]
+    hover_n: tuple[float, ...]
+    yaw_torque_nm: float
+    thrust_margin: float
+
+
+def _linprog(c: np.ndarray, **kwargs) -> np.ndarray | None:
+    """The solution of a HiGHS LP (:func:`scipy.optimize.linprog`), None if infeasible."""
+    res = linprog(c, method="highs", **kwargs)
+    return res.x if res.status == 0 else None
+
+
+def yaw_free_entry(params: VehicleParams, failed: frozenset[int]) -> YawFreeEntry | None:
+    """The yaw-free entry of ``failed`` (module docstring), or None when the healthy motors
+    give less than :data:`YAW_FREE_MIN_MARGIN` of the weight with zero roll and pitch torque.
+    (Defined for any combination; callers ask for the ones the table marks infeasible.)
+    Three LPs over the healthy motors' thrusts f (N), with B's thrust, roll and pitch rows
+    ``B3`` (eq 3.77) and ``0 ≤ f ≤ f_max`` (eq 3.75): the margin ``max s`` with
+    ``B3·f = [s·W, 0, 0]``; the lowest peak ``p`` with ``B3·f = [W, 0, 0]``, ``f ≤ p``; the
+    least ``|τz|`` with those and ``f ≤ p``."""
+    b = params.effectiveness_matrix()
+    healthy = np.array([i + 1 not in failed for i in range(params.n_motors)])
+    n = int(healthy.sum())
+    b3, yaw = b[:YAW_FREE_AXES, healthy], b[YAW_FREE_AXES, healthy]
+    weight, f_max = params.weight_n, params.rotor.f_max_n
+    hover = np.r_[weight, np.zeros(YAW_FREE_AXES - 1)]
+    none = np.zeros((YAW_FREE_AXES, 1))
+    # variables [f, s]: maximise s with B3·f − s·[W, 0, 0] = 0
+    x = _linprog(np.r_[np.zeros(n), -1.0], A_eq=np.hstack([b3, -hover[:, None]]),
+                 b_eq=np.zeros(YAW_FREE_AXES), bounds=[(0.0, f_max)] * n + [(0.0, None)])
+    if x is None or x[-1] < YAW_FREE_MIN_MARGIN:
+        return None
+    margin = float(x[-1])
+    # variables [f, p]: minimise p with B3·f = hover, f − p ≤ 0
+    x = _linprog(np.r_[np.zeros(n), 1.0], A_ub=np.hstack([np.eye(n), -np.ones((n, 1))]),
+                 b_ub=np.zeros(n), A_eq=np.hstack([b3, none]), b_eq=hover,
+                 bounds=[(0.0, None)] * n + [(0.0, f_max)])
+    assert x is not None, "a margin above 1 has a hover"
+    peak = min(f_max, float(x[-1]) * (1.0 + 1e-9))
+    # variables [f, z]: minimise z with B3·f = hover, ±yaw·f − z ≤ 0, 0 ≤ f ≤ peak
+    x = _linprog(np.r_[np.zeros(n), 1.0], A_ub=np.vstack([np.r_[yaw, -1.0], np.r_[-yaw, -1.0]]),
+                 b_ub=np.zeros(2), A_eq=np.hstack([b3, none]), b_eq=hover,
+                 bounds=[(0.0, peak)] * n + [(0.0, None)])
+    assert x is not None, "the lowest peak's hover exists"
+    f = x[:n]
+    # HiGHS meets the equalities to its ~1e-7 tolerance: the least-norm correction over the
+    # motors it left running makes B3·f the hover wrench to rounding
+    running = f > 1e-9 * f_max
+    f[running] += np.linalg.pinv(b3[:, running]) @ (hover - b3 @ f)
+    thrusts = np.zeros(params.n_motors)
+    thrusts[healthy] = f
+    return YawFreeEntry(frozenset(failed), _rounded(thrusts),
+                        round(float(b[YAW_FREE_AXES] @ thrusts), DECIMALS) + 0.0,
+                        round(margin, AUTHORITY_DECIMALS))
+
+
+def yaw_free_entries(params: VehicleParams,
+                     table: MixingTable) -> dict[frozenset[int], YawFreeEntry]:
+    """The yaw-free entry of every combination ``table`` marks infeasible that has one, in
+    the table's order."""
+    out = {}
+    for failed, entry in table.entries.items():
+        found = None if entry.feasible else yaw_free_entry(params, failed)
+        if found is not None:
+            out[failed] = found
+    return out
+
+
 def _torque_authority(b: np.ndarray, weight_n: float, f_max_n: float) -> tuple[float, ...]:
     """Largest torque along each of :data:`AUTHORITY_AXES` at hover thrust (LPs), N·m."""
     n = b.shape[1]
@@ -296,15 +395,16 @@ def reallocation(b: np.ndarray, hover_n: np.ndarray, healthy: np.ndarray, u_min:
                  tol: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
     """(P, offset) of the affine allocation ``u* = offset + P·v`` (module docstring).
 
-    ``b`` is B (4×n, per N of thrust), ``hover_n`` the bounded hover commands (N) reaching
+    ``b`` is B (4×n, per N of thrust; or its first rows, e.g. the 3 of a yaw-free entry, with
+    ``wrench`` as long), ``hover_n`` the bounded hover commands (N) reaching
     ``wrench`` ([T, τx, τy, τz], N and N·m), ``healthy`` the usable motors, ``u_min``/``u_max``
-    the bounds (N). P (n×4) is the minimum-norm right inverse of B over the motors free at
-    hover (eq 3.80 with W = I), or over all the healthy ones if the free ones have rank < 4.
+    the bounds (N). P (n×rows) is the minimum-norm right inverse of B over the motors free at
+    hover (eq 3.80 with W = I), or over all the healthy ones if the free ones have a lower rank.
     """
     margin = tol * (u_max - u_min)
     free = healthy & (hover_n > u_min + margin) & (hover_n < u_max - margin)
-    cols = free if np.linalg.matrix_rank(b[:, free]) == N_VIRTUAL else healthy
-    p = np.zeros((b.shape[1], N_VIRTUAL))
+    cols = free if np.linalg.matrix_rank(b[:, free]) == b.shape[0] else healthy
+    p = np.zeros((b.shape[1], b.shape[0]))
     p[cols] = weighted_pseudo_inverse(b[:, cols])
     return p, hover_n - p @ wrench
 

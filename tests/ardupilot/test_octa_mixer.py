@@ -2,7 +2,7 @@
 
 ``ftc ardupilot-script --vehicle modulo_x8`` (:mod:`companion.control.ardupilot_mixer`) writes
 ``scripts/ftc_mixer.lua`` (ArduPilot's dynamic scripting matrix, FRAME_CLASS 17, with the
-table's 76 feasible entries and the nominal one) and ``ftc_mixer.parm``; this module's
+table's 76 feasible entries, the nominal one and 18 yaw-free ones) and ``ftc_mixer.parm``; this module's
 autopilot is ``arducopter --model octa-quad`` started with both (``scripted``). The companion
 (``run_live``, as the other tier tests fly it) hovers our ``modulo_x8`` at 4 m; SIM_ENGINE_MUL 0
 and SIM_ENGINE_FAIL (bit k−1 = SERVOk) from SERIAL1 fail motors; its motor FDI names each
@@ -33,8 +33,10 @@ from companion.control.ardupilot_mixer import vehicle_table, write_files
 from companion.model.params import load_named_vehicle
 
 from .conftest import (OCTA_SPEEDUP, ArduCopter, Mission, SimParams, _killed_at_the_end,
+                       set_mode, take_off,
                        _on_the_ground)
 from .test_flights import _report
+from .test_recovery import _starved
 
 VEHICLE = load_named_vehicle("modulo_x8")
 SERVO = {m: c for m, c in enumerate(VEHICLE.servo_map.channels, start=1)}   # ours → SERVOn
@@ -58,14 +60,25 @@ def _scenario(tmp_path: Path, duration_s: float):
     return load_scenario(path)
 
 
-@pytest.fixture(scope="module")
-def mixer_files(tmp_path_factory) -> Path:
-    """``ftc ardupilot-script``'s two files, generated for this module."""
+def _mixer_files(tmp_path_factory, yaw_free: bool) -> Path:
     out = tmp_path_factory.mktemp("ftc_mixer")
     table = vehicle_table(VEHICLE)
     assert table is not None
-    write_files(VEHICLE, table, out)
+    write_files(VEHICLE, table, out, yaw_free=yaw_free)
     return out
+
+
+@pytest.fixture(scope="module")
+def mixer_files(tmp_path_factory) -> Path:
+    """``ftc ardupilot-script``'s two files, generated for this module."""
+    return _mixer_files(tmp_path_factory, True)
+
+
+@pytest.fixture(scope="module")
+def mixer_files_without_yaw_free(tmp_path_factory) -> Path:
+    """The same without the yaw-free entries (the script before them: it refuses their
+    masks), for the comparison flight."""
+    return _mixer_files(tmp_path_factory, False)
 
 
 @pytest.fixture(scope="module")
@@ -73,25 +86,43 @@ def octa_holder_mixer() -> Iterator[list[ArduCopter]]:
     yield from _killed_at_the_end()
 
 
-def _switch(holder: list[ArduCopter], scripted: bool) -> None:
-    """Kill the running autopilot if it is the other kind (one at a time on the CI's cores)."""
-    if holder and holder[-1].alive and (holder[-1].workdir / "scripts").is_dir() != scripted:
+def _script_text(scripts: Path) -> str | None:
+    path = scripts / "ftc_mixer.lua"
+    return path.read_text() if path.is_file() else None
+
+
+def _switch(holder: list[ArduCopter], scripts: Path | None) -> None:
+    """Kill the running autopilot if it runs another script than ``scripts``' (None: none;
+    one autopilot at a time on the CI's cores)."""
+    wanted = None if scripts is None else _script_text(scripts)
+    if holder and holder[-1].alive and _script_text(holder[-1].workdir / "scripts") != wanted:
         holder[-1].kill()
+
+
+def _scripted(holder: list[ArduCopter], files: Path) -> Iterator[tuple[ArduCopter, SimParams]]:
+    _switch(holder, files / "scripts")
+    yield from _on_the_ground(holder, "octa-quad", speedup=OCTA_SPEEDUP,
+                              extra_defaults=(files / "ftc_mixer.parm",),
+                              scripts=files / "scripts")
 
 
 @pytest.fixture
 def scripted(octa_holder_mixer, mixer_files) -> Iterator[tuple[ArduCopter, SimParams]]:
     """The octa-quad with ftc_mixer.lua and ftc_mixer.parm, on the ground, disarmed."""
-    _switch(octa_holder_mixer, True)
-    yield from _on_the_ground(octa_holder_mixer, "octa-quad", speedup=OCTA_SPEEDUP,
-                              extra_defaults=(mixer_files / "ftc_mixer.parm",),
-                              scripts=mixer_files / "scripts")
+    yield from _scripted(octa_holder_mixer, mixer_files)
+
+
+@pytest.fixture
+def scripted_without_yaw_free(octa_holder_mixer, mixer_files_without_yaw_free
+                              ) -> Iterator[tuple[ArduCopter, SimParams]]:
+    """The same with the script that has no yaw-free entries."""
+    yield from _scripted(octa_holder_mixer, mixer_files_without_yaw_free)
 
 
 @pytest.fixture
 def stock(octa_holder_mixer) -> Iterator[tuple[ArduCopter, SimParams]]:
     """The octa-quad on ArduPilot's own OCTAQUAD X mixer, on the ground, disarmed."""
-    _switch(octa_holder_mixer, False)
+    _switch(octa_holder_mixer, None)
     yield from _on_the_ground(octa_holder_mixer, "octa-quad", speedup=OCTA_SPEEDUP)
 
 
@@ -100,8 +131,8 @@ def _fly(copter: ArduCopter, sim: SimParams, tmp_path: Path, duration_s: float,
     """Hover, fail motors (``failures``: mission seconds, our motor; each adds its SERVO to
     SIM_ENGINE_FAIL), land. What the tests check: the summary, the run time of each failure's
     SIM_ENGINE_FAIL echo, the mission's horizontal errors, the STATUSTEXTs (run time, text),
-    the end of the mission (run time), SIMSTATE's tilt (run time, max |roll|, |pitch| °), wall
-    seconds."""
+    the end of the mission (run time), SIMSTATE's tilt (run time, max |roll|, |pitch| °) and
+    yaw rate (run time, |body z rate| °/s), wall seconds, the set-point gap (``_starved``)."""
     clock = Mission(sim)
     sim.keep = {"STATUSTEXT", "SIMSTATE"}
     sim.conn.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
@@ -145,11 +176,14 @@ def _fly(copter: ArduCopter, sim: SimParams, tmp_path: Path, duration_s: float,
                  if m.get_type() == "STATUSTEXT"]
         tilt = [(clock.run_time(t), math.degrees(max(abs(m.roll), abs(m.pitch))))
                 for t, m in sim.messages if m.get_type() == "SIMSTATE"]
+        yaw_rate = [(clock.run_time(t), math.degrees(abs(m.zgyro)))
+                    for t, m in sim.messages if m.get_type() == "SIMSTATE"]
     after = [float(r["t"]) for r in rows if r["phase"] != "mission"
              and float(r["t"]) > clock.phases["mission"]]
     return {"summary": result.summary, "echo_t": [clock.run_time(t) for t in echoes],
             "errors": errors, "texts": texts, "mission_end_t": min(after, default=math.inf),
-            "wall_s": wall, "tilt": tilt, "altitude": [-float(r["voted_z"]) for r in rows
+            "wall_s": wall, "tilt": tilt, "yaw_rate": yaw_rate, **_starved(tmp_path / "run"),
+            "altitude": [-float(r["voted_z"]) for r in rows
                                          if r["phase"] == "mission" and r["voted_z"]]}
 
 
@@ -193,7 +227,8 @@ def _measured(flight: dict, failures: list[tuple[float, int]]) -> dict:
             "outcome": flight["summary"]["outcome"], "hits": hits,
             "mission_end_t": round(flight["mission_end_t"], 2),
             "wall_s": round(flight["wall_s"], 1),
-            "mix_texts": [x for _, x in flight["texts"] if x.startswith("FTC mix")]}
+            "mix_texts": [x for _, x in flight["texts"] if x.startswith("FTC mix")],
+            "max_setpoint_gap_s": flight["max_setpoint_gap_s"], "starved": flight["starved"]}
 
 
 PAIR = [(3.0, 8), (13.0, 1)]          # SERVO5 then SERVO1 10 s later (the issue's crash)
@@ -285,6 +320,157 @@ def test_infeasible_combination_commands_land(scripted, tmp_path: Path) -> None:
         numbers
     assert fallback and "no feasible mixing entry" in fallback[0]["detail"], events
     assert not [h for h in numbers["hits"] if h[0] < fallback[0]["t"]], numbers
+
+
+YAW_FREE = [(3.0, 1), (9.0, 4), (15.0, 5)]   # SERVO1, SERVO7, SERVO3: 1&4&5 hovers yaw-free only
+#: no flip: |roll|, |pitch| of SIMSTATE from the third failure to the touchdown (°) — ArduCopter's
+#: ANGLE_MAX 30° for what its controller commands, and 15° for the transient of the ≈ 0.8 s
+#: before the yaw-free entry is loaded (the flip without it: 174–178°)
+TILT_LIMIT_DEG = 45.0
+#: touchdown: SITL's "SIM Hit ground" speed (m/s) — LAND descends at LAND_SPEED 0.5 m/s; twice
+#: that for the yaw-free entry's spin and its thinner thrust margin
+TOUCHDOWN_LIMIT_M_S = 1.0
+
+
+def _after_third(flight: dict, series: str) -> float | None:
+    """The largest value of ``series`` (``tilt`` or ``yaw_rate``) from the third failure's
+    echo to the first ground contact after it (or the run's end)."""
+    third = flight["echo_t"][-1]
+    hits = [t for t, x in flight["texts"] if HIT.search(x) and t >= third]
+    end = min(hits, default=math.inf)
+    values = [a for t, a in flight[series] if third <= t <= end]
+    return round(max(values), 1) if values else None
+
+
+def _yaw_free_flight(copter: ArduCopter, sim: SimParams, tmp_path: Path, name: str) -> dict:
+    """Fly YAW_FREE (mission 25 s; the third failure's LAND ends it); print and return the
+    numbers, the fallback events and the third failure's outcome."""
+    flight = _fly(copter, sim, tmp_path, 25.0, YAW_FREE)
+    numbers = _measured(flight, YAW_FREE)
+    third = flight["echo_t"][-1]
+    fallback = [e for e in flight["summary"]["events"]
+                if e["kind"] == "fallback" and e.get("fault") == "motor"]
+    after = [h for h in numbers["hits"] if h[0] >= third]
+    numbers.update(fallback=[(round(e["t"] - third, 3), e["detail"]) for e in fallback],
+                   max_tilt_deg_after=_after_third(flight, "tilt"),
+                   max_yaw_rate_deg_s_after=_after_third(flight, "yaw_rate"),
+                   touchdown_m_s=after[0][1] if after else None, third_echo_t=round(third, 2))
+    _report(test=name, **numbers)
+    return numbers
+
+
+@pytest.mark.slow     # CI's tier runs without it: in 3 of 4 CI rehearsals an octa-quad flight
+# froze arducopter for 1-5 wall s beside the main suite (cause not found; tests/ardupilot/README.md)
+@pytest.mark.xfail(strict=True, reason=(
+    "measured (2 flights, not starved): the yaw-free entry is loaded ≈ 0.85 s after the third "
+    "failure (detection 0.755 s), when the octa-quad has already tipped over on {1, 4}'s entry "
+    "(whose unique hover runs motor 5 at 2·F_hover): 134.7-135.2° and ground at 7.0-7.2 m/s "
+    "1.1 s after the failure; the entry loaded with the failure lands level (the next test; "
+    "probe: 0.3 s late lands at 0.5 m/s tilting 52°, 0.45 s late 95°) — README 'Octorotor "
+    "FTC on ArduPilot'"))
+def test_a_yaw_free_combination_lands_level(scripted, tmp_path: Path) -> None:
+    """Motors 1, 4, then 5 (SERVO1, 7, 3), 6 s apart from 3 s into a 4 m hover: {1} and {1, 4}
+    are feasible entries, 1&4&5 has none (no hover with yaw control) but a yaw-free one
+    (companion/control/mixing.py: four motors at 2·F_hover, residual yaw torque −0.136 N·m).
+    Pass, fixed before the first flight: the three entries loaded within SWITCH_LIMIT_S of
+    each echo ("FTC mix 0x01 loaded (off 1)", "FTC mix 0x41 loaded (off 1,7)", "FTC mix 0x45
+    loaded yaw-free (off 1,3,7)"); one ``fallback`` (fault motor) commanding LAND that names
+    the infeasible combination and the yaw-free entry ("yaw given up"); SIMSTATE's |roll|,
+    |pitch| ≤ TILT_LIMIT_DEG from the third failure to the touchdown; no ground contact before
+    the third failure; the touchdown (SITL's "SIM Hit ground") at ≤ TOUCHDOWN_LIMIT_M_S;
+    landed and disarmed (outcome ``landed``). Measured and printed: yaw rate reached,
+    horizontal max / RMS, detection latencies, the set-point gap."""
+    copter, sim = scripted
+    numbers = _yaw_free_flight(copter, sim, tmp_path, "octa_mixer_yaw_free")
+    assert [x for x in numbers["mix_texts"] if " loaded" in x and "nominal" not in x] == [
+        "FTC mix 0x01 loaded (off 1)", "FTC mix 0x41 loaded (off 1,7)",
+        "FTC mix 0x45 loaded yaw-free (off 1,3,7)"], numbers
+    for failure in numbers["failures"]:
+        assert failure["mixer_s"] is not None and failure["mixer_s"] <= SWITCH_LIMIT_S, numbers
+    fallback = numbers["fallback"]
+    assert len(fallback) == 1 and "no feasible mixing entry for motors [1, 4, 5]" in \
+        fallback[0][1] and "yaw-free entry for motors [1, 4, 5]" in fallback[0][1] and \
+        "yaw given up" in fallback[0][1], numbers
+    assert numbers["max_tilt_deg_after"] is not None, numbers
+    assert numbers["max_tilt_deg_after"] <= TILT_LIMIT_DEG, numbers
+    assert not [h for h in numbers["hits"] if h[0] < numbers["third_echo_t"]], numbers
+    assert numbers["touchdown_m_s"] is not None, numbers
+    assert numbers["touchdown_m_s"] <= TOUCHDOWN_LIMIT_M_S, numbers
+    assert numbers["outcome"] == "landed", numbers
+
+
+@pytest.mark.slow     # CI's tier runs without it (the octa-quad flights, above)
+def test_the_yaw_free_entry_lands_level_when_loaded_with_the_failure(scripted) -> None:
+    """The entry itself, without the companion's detection delay: no companion; in GUIDED at
+    4 m the test sets SIM_ENGINE_FAIL for SERVO1, 7, then 3 (motors 1, 4, 5) 6 s apart and,
+    right after each echo, FTC_MIX to the failed mask — with the third also LAND, as the
+    companion does (a detector with no delay). Pass, the bounds of
+    ``test_a_yaw_free_combination_lands_level`` (fixed before any flight; the probe, README,
+    had shown this case land): "FTC mix 0x45 loaded yaw-free (off 1,3,7)"; |roll|, |pitch|
+    ≤ TILT_LIMIT_DEG from the third failure to the touchdown; the touchdown at
+    ≤ TOUCHDOWN_LIMIT_M_S; disarmed within 40 s. Measured and printed: yaw rate, the
+    horizontal distance from the hover point (max / RMS, SIMSTATE, to the touchdown)."""
+    _, sim = scripted
+    sim.keep = {"STATUSTEXT", "SIMSTATE", "GLOBAL_POSITION_INT", "COMMAND_ACK"}
+    for msg_id in (mavutil.mavlink.MAVLINK_MSG_ID_SIMSTATE,
+                   mavutil.mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT):
+        sim.conn.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                       msg_id, 50_000, 0, 0, 0, 0, 0)
+    take_off(sim, ALTITUDE_M, timeout_s=120.0)
+    hover = sim.boot_s + 5.0
+    sim.wait(lambda: sim.boot_s >= hover, 30.0)
+    with sim._lock:
+        start = [m for _, m in sim.messages if m.get_type() == "SIMSTATE"][-1]
+    sim.set("SIM_ENGINE_MUL", 0.0)
+    mask = 0
+    for k, (_, motor) in enumerate(YAW_FREE):
+        mask |= 1 << (SERVO[motor] - 1)
+        failed_at = sim.set("SIM_ENGINE_FAIL", mask)
+        sim.set("FTC_MIX", mask)
+        if k == len(YAW_FREE) - 1:
+            set_mode(sim, "LAND")
+            break
+        sim.wait(lambda: sim.boot_s >= failed_at + 6.0, 30.0)
+    assert sim.wait(lambda: sim.armed() is False, 40.0), "not disarmed 40 s after the LAND"
+    with sim._lock:
+        texts = [(t, m.text) for t, m in sim.messages if m.get_type() == "STATUSTEXT"]
+        states = [(t, m) for t, m in sim.messages if m.get_type() == "SIMSTATE"]
+    hits = [(t, float(HIT.search(x).group(1))) for t, x in texts
+            if HIT.search(x) and t >= failed_at]
+    end = hits[0][0] if hits else math.inf
+    window = [m for t, m in states if failed_at <= t <= end]
+    scale = math.cos(math.radians(start.lat / 1e7)) * 0.011132    # m per 1e-7 deg of longitude
+    horizontal = [math.hypot((m.lat - start.lat) * 0.011132, (m.lng - start.lng) * scale)
+                  for m in window]
+    numbers = {"mix_texts": [x for _, x in texts if x.startswith("FTC mix")],
+               "max_tilt_deg_after": round(max(math.degrees(max(abs(m.roll), abs(m.pitch)))
+                                               for m in window), 1),
+               "max_yaw_rate_deg_s_after": round(max(math.degrees(abs(m.zgyro))
+                                                     for m in window), 1),
+               "touchdown_m_s": hits[0][1] if hits else None,
+               "max_m": round(max(horizontal), 3),
+               "rms_m": round(math.sqrt(sum(h * h for h in horizontal) / len(horizontal)), 3)}
+    _report(test="octa_mixer_yaw_free_instant", **numbers)
+    assert "FTC mix 0x45 loaded yaw-free (off 1,3,7)" in numbers["mix_texts"], numbers
+    assert numbers["max_tilt_deg_after"] <= TILT_LIMIT_DEG, numbers
+    assert numbers["touchdown_m_s"] is not None, numbers
+    assert numbers["touchdown_m_s"] <= TOUCHDOWN_LIMIT_M_S, numbers
+
+
+@pytest.mark.slow     # the comparison only: the tier in CI runs without it
+def test_the_same_combination_without_its_yaw_free_entry(scripted_without_yaw_free,
+                                                         tmp_path: Path) -> None:
+    """The same flight with the script that has no yaw-free entries (today's behaviour before
+    them): the companion asks for 0x45, the script refuses it and the mixer stays on {1, 4}
+    through the LAND. Pass: {1} and {1, 4} loaded; "FTC mix 69 refused"; the LAND
+    ``fallback``. Measured and printed, for the comparison: tilt, touchdown, yaw rate."""
+    copter, sim = scripted_without_yaw_free
+    numbers = _yaw_free_flight(copter, sim, tmp_path, "octa_mixer_yaw_free_missing")
+    assert [x for x in numbers["mix_texts"] if "loaded (off" in x] == [
+        "FTC mix 0x01 loaded (off 1)", "FTC mix 0x41 loaded (off 1,7)"], numbers
+    assert any(x.startswith("FTC mix 69 refused") for x in numbers["mix_texts"]), numbers
+    assert numbers["fallback"] and "no feasible mixing entry" in numbers["fallback"][0][1], \
+        numbers
 
 
 @pytest.mark.slow     # the comparison only: the tier in CI runs without it

@@ -16,7 +16,8 @@ from companion.app.cli import main
 from companion.control.ardupilot_mixer import (DYNAMIC_FRAME_CLASS, LOADED_PARAM, MIX_PARAM,
                                                ArduPilotFactors, ardupilot_factors,
                                                failed_motors, failure_mask, lua_script,
-                                               parm_file, script_factors, vehicle_table)
+                                               parm_file, script_factors, vehicle_table,
+                                               yaw_free_script_factors)
 from companion.control.mixing import MixingTable
 from companion.model.params import load_named_vehicle
 
@@ -125,16 +126,18 @@ def _lua_entries(text: str) -> dict[int, list[float]]:
 
 
 def test_the_script_carries_every_feasible_entry_and_the_protocol() -> None:
-    """Pass: the Lua table has one row per feasible entry and the nominal one (77), keyed by
-    failure mask, no infeasible combination; each row's 32 numbers are the entry's roll,
+    """Pass: the Lua table has one row per feasible entry and the nominal one (77) and one
+    per yaw-free entry (18, tests/unit/test_yaw_free_mixer.py), keyed by failure mask, no
+    other infeasible combination; each row's 32 numbers are the entry's roll,
     pitch, yaw, throttle factors within the 5 decimals written; the script creates FTC_MIX and
     FTC_MIX_LD, resets both at boot, reloads with Motors_dynamic:load_factors under pcall."""
     text = lua_script(X8, TABLE)
     rows = _lua_entries(text)
-    factors = {f.mask: f for f in script_factors(X8, TABLE)}
-    assert sorted(rows) == sorted(factors) and len(rows) == 77
+    factors = {f.mask: f for f in (*script_factors(X8, TABLE),
+                                   *yaw_free_script_factors(X8, TABLE))}
+    assert sorted(rows) == sorted(factors) and len(rows) == 77 + 18
     infeasible = [failure_mask(s, SERVOS) for s, e in TABLE.entries.items() if not e.feasible]
-    assert not set(infeasible) & set(rows)
+    assert len(set(infeasible) & set(rows)) == 18
     for mask, values in rows.items():
         f = factors[mask]
         assert values == pytest.approx([*f.roll, *f.pitch, *f.yaw, *f.throttle], abs=5e-6)
@@ -146,12 +149,13 @@ def test_the_script_carries_every_feasible_entry_and_the_protocol() -> None:
 
 
 def test_the_parameter_file_selects_the_dynamic_matrix() -> None:
-    """Pass: FRAME_CLASS 17, SCR_ENABLE 1, a heap of at least the 120000 bytes measured to hold
-    the table on the real binary (100000: "not enough mem"), and SERVOk_FUNCTION = 32 + k
-    (Motor k on SERVOk, the mask's bit k − 1)."""
+    """Pass: FRAME_CLASS 17, SCR_ENABLE 1, a heap above the 129161 bytes the script with its
+    yaw-free entries used on the real binary (SCR_DEBUG_OPTS 2; the feasible entries alone:
+    112440, 100000 was "not enough mem"), and SERVOk_FUNCTION = 32 + k (Motor k on SERVOk,
+    the mask's bit k − 1)."""
     lines = dict(line.split() for line in parm_file(X8).splitlines() if not line.startswith("#"))
     assert lines["FRAME_CLASS"] == str(DYNAMIC_FRAME_CLASS) == "17"
-    assert lines["SCR_ENABLE"] == "1" and int(lines["SCR_HEAP_SIZE"]) >= 120_000
+    assert lines["SCR_ENABLE"] == "1" and int(lines["SCR_HEAP_SIZE"]) > 129_161
     assert [lines[f"SERVO{k}_FUNCTION"] for k in range(1, 9)] == [str(32 + k) for k in range(1, 9)]
 
 
