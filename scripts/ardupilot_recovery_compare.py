@@ -58,6 +58,9 @@ def main() -> int:
     parser.add_argument("--correct", choices=CORRECT_WHEN, default="when_not_switched")
     parser.add_argument("--controller", default="ardupilot")
     parser.add_argument("--wind", action="store_true", help="SIM_WIND 5 m/s from 90°, 1 m/s turb")
+    parser.add_argument("--link-filters", choices=("ardupilot", "none"), default="ardupilot",
+                        help="configs/filters/NAME.toml over the filters (none: GPS fixes "
+                        "taken as measured at their stamp, as before the receiver lag)")
     parser.add_argument("--speedup", type=float, default=2.0)
     parser.add_argument("--keep", type=Path, help="keep the run directory here")
     args = parser.parse_args()
@@ -92,7 +95,9 @@ def main() -> int:
             clock.at_phase("mission", 12.0, lambda: glitch("off", False))
         with TemporaryDirectory() as scratch:
             out = args.keep or Path(scratch)
-            result = run_live(copter.url, scenario, out, status=clock.status, max_duration_s=150)
+            result = run_live(copter.url, scenario, out, status=clock.status, max_duration_s=150,
+                              link_filters=None if args.link_filters == "none"
+                              else args.link_filters)
             errors = [e for _, e in _tracking(out)]
             starved = _starved(out)
         on = (clock.run_time(marks["on"]) if "on" in marks
@@ -102,6 +107,7 @@ def main() -> int:
             "alt_departure_m": round(altitude_departure(sim, clock), 3),
             "metres": args.metres, "receiver": args.receiver, "switch": args.switch,
             "correct": args.correct, "controller": args.controller, "wind": args.wind,
+            "link_filters": args.link_filters,
             "max_m": round(max(errors), 3),
             "rms_m": round(math.sqrt(sum(e * e for e in errors) / len(errors)), 3),
             "outcome": result.summary["outcome"], **starved,

@@ -20,6 +20,7 @@ error (the command line names no reachable vehicle), with no directory left behi
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -30,6 +31,7 @@ from companion.app.position_pilot import build_pilot
 from companion.app.run_dir import RunDirectory
 from companion.app.scenario import Scenario
 from companion.app.session import FlightSession, LoopParts, RunResult, fly, simstate_truth
+from companion.estimation.filter_config import load_named_link_filter_config
 from companion.faults.sim_params import VehicleFaultInjector, check_supported
 from companion.link import ArduPilotLink, load_freshness, open_transport, signing_timestamp
 from companion.link.clock import AutopilotClock, WallClock
@@ -86,14 +88,19 @@ def run_live(url: str, scenario: Scenario, out_dir: str | Path, *,
              core_config: CoreConfig = CoreConfig(), max_duration_s: float = 600.0,
              clock: str = "autopilot", wall: Callable[[], float] = time.monotonic,
              sleep: Callable[[float], None] = time.sleep, period_s: float = 0.0025,
-             status: Callable[[str], None] | None = None) -> RunResult:
+             status: Callable[[str], None] | None = None,
+             link_filters: str | None = None) -> RunResult:
     """Fly ``scenario`` over ``url`` (module docstring); ``signing_key``: sign from the start
     (the autopilot already has the key). ``clock``: ``"autopilot"`` — run time follows the
     autopilot's boot time (:class:`~companion.link.clock.AutopilotClock`: phase timers,
     latencies and ``max_duration_s`` stay right with ArduPilot SITL's ``--speedup N``) — or
     ``"wall"``; ``wall``: the wall clock either is watched by; ``period_s``: the wall time
-    slept between ticks. Raises ValueError for an unknown ``clock``, FaultError before
-    connecting when a vehicle fault has no SIM_* parameter, PermissionError when vehicle
+    slept between ticks. ``link_filters``: ``configs/filters/NAME.toml`` over the default
+    filters — what this link's sensor stamps mean (``"ardupilot"``: ArduPilot stamps its GPS
+    fixes on reception, its receiver's lag after the measurement); None for a link stamped at
+    the measurement, as ``ftc sitl`` is. Raises ValueError for an unknown ``clock``,
+    FaultError before connecting when a vehicle fault has no SIM_* parameter, ConfigError for
+    a bad link file, PermissionError when vehicle
     faults are not allowed, :class:`~companion.link.TransportError` (a ValueError) when
     ``url`` cannot be opened — each before the run directory exists."""
     if clock not in CLOCKS:
@@ -107,6 +114,9 @@ def run_live(url: str, scenario: Scenario, out_dir: str | Path, *,
         check_supported(scenario.vehicle_faults, vehicle.servo_map)
     freshness = load_freshness()
     configs = CompanionConfigs.for_scenario(scenario)
+    if link_filters is not None:
+        configs = dataclasses.replace(configs,
+                                      filters=load_named_link_filter_config(link_filters))
     controller = build_pilot(vehicle, scenario.controller)
     transport = open_transport(url)
     run = RunDirectory(out_dir, epoch_unix_s=time.time())

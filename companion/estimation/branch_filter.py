@@ -29,8 +29,17 @@ Models:
   its norm is within ``accel_tilt_gate_m_s2`` of g): ``f ≈ R̂ᵀ·(0, 0, −g) + R̂ᵀ[(0, 0, −g)]×·δθ``;
 * compass heading: the body field rotated to NED by R̂ must point at the declination;
   the yaw error is δθ_z (a rotation about NED z changes only the yaw);
-* GNSS: NED position (``pymap3d.geodetic2ned`` about the origin; moved forward by
-  ``v̂ × age`` for the receiver's latency) and NED velocity when finite;
+* GNSS: NED position (``pymap3d.geodetic2ned`` about the origin) and NED velocity when
+  finite, both taken at the fix's measurement time ``t_m = stamp − gps_receiver_lag_s`` and
+  moved forward to the filter's time by the IMU-propagated motion since ``t_m``
+  (:meth:`BranchFilter.motion_since`: the sums of the prediction's position and velocity
+  increments, not of the corrections in between). A fix's velocity fused as the velocity of
+  now lags the filter by the fix's age (on ArduPilot SITL at ``--speedup 2``: 0.17 s of
+  GPS_RAW_INT delivery plus the 0.1 s receiver lag), and the weakly weighted GNSS position
+  lets that velocity lag stay a position lag: a real-ArduPilot U-path log replayed through
+  this filter trailed SIMSTATE's truth by 0.18 s (0.19 m at 1 m/s) so, 0.08 s with the
+  velocity moved forward, ≈ 0 with the receiver lag as well (README "Recovery through
+  ArduPilot");
 * lidar: ``−z = range·cos(tilt)``, ``cos(tilt) = R̂[2][2]``, only for a reading inside the
   sensor's valid range with the beam within ``lidar_max_tilt_deg`` of vertical.
 
@@ -52,6 +61,7 @@ frozen. Nothing mutable is shared between two instances.
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -226,6 +236,10 @@ class BranchFilter:
         self._cos_lidar_max_tilt = math.cos(m.lidar_max_tilt_rad)
         self._accel_sum = [0.0, 0.0, 0.0]
         self._accel_count = 0
+        # (IMU time s, Σ position increments (3, m), Σ velocity increments (3, m/s)) of the
+        # predictions over the last gps_max_age_s: motion_since's record
+        self._motion: deque[tuple[float, float, float, float, float, float, float]] = deque()
+        self._motion_s = m.gps_max_age_s
         self._forced: dict[tuple[int, int], float] = {}
         self._rejected = dict.fromkeys(REJECTION_KINDS, 0)
 
@@ -339,6 +353,7 @@ class BranchFilter:
         self._t = other.t
         self._accel_sum = [0.0, 0.0, 0.0]
         self._accel_count = 0
+        self._motion.clear()          # restarted at the new clock by the next prediction
         self._apply_forced()
 
     # ------------------------------------------------------------------ prediction
@@ -361,6 +376,9 @@ class BranchFilter:
             self._rejected["imu"] += 1
             return False
         t_prev, self._t = self._t, t
+        motion = self._motion
+        if not motion:                # the record starts at the clock's start (or reset)
+            motion.append((t if t_prev is None else t_prev, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
         if t_prev is None:
             return True
         dt = t - t_prev
@@ -382,8 +400,14 @@ class BranchFilter:
         afz = r20 * fx + r21 * fy + r22 * fz
         ax, ay, az = afx, afy, afz + GRAVITY_M_S2
         half_dt2 = 0.5 * dt * dt
-        x[0:6] = (px + (vx * dt + half_dt2 * ax), py + (vy * dt + half_dt2 * ay),
-                  pz + (vz * dt + half_dt2 * az), vx + ax * dt, vy + ay * dt, vz + az * dt)
+        dpx, dpy, dpz = vx * dt + half_dt2 * ax, vy * dt + half_dt2 * ay, vz * dt + half_dt2 * az
+        dvx, dvy, dvz = ax * dt, ay * dt, az * dt
+        x[0:6] = (px + dpx, py + dpy, pz + dpz, vx + dvx, vy + dvy, vz + dvz)
+        _, spx, spy, spz, svx, svy, svz = motion[-1]
+        motion.append((t, spx + dpx, spy + dpy, spz + dpz, svx + dvx, svy + dvy, svz + dvz))
+        horizon = t - self._motion_s
+        while len(motion) > 2 and motion[1][0] <= horizon:
+            motion.popleft()
         # F's time-varying terms (_F_TERMS' order): F_pv = I·dt, F_vθ = −[a_f]×·dt (its
         # diagonal stays 0), F_θb = −R̂·dt (module docstring); one indexed store.
         self._f_flat[_F_TERMS] = (
@@ -421,19 +445,43 @@ class BranchFilter:
         if not (sample.fix_type >= 3 and _finite((sample.lat_deg, sample.lon_deg, sample.alt_m))):
             self._rejected["gps"] += 1
             return False
-        age = 0.0 if self._t is None else self._t - sample.t
+        measured = sample.t - self.config.measurement.gps_receiver_lag_s
+        age = 0.0 if self._t is None else self._t - measured
         if not -1e-6 <= age <= self.config.measurement.gps_max_age_s:
             self._rejected["gps_age"] += 1
             return False
+        # SPEC §7 SB2/SB4 correction (thesis eq 1.10, innovation z − H·x̂): z is the fix at its
+        # measurement time moved forward by the motion the IMU propagated since (module
+        # docstring), so that it measures the state of now
+        moved = self.motion_since(measured)
         north, east, down = self.origin.to_ned(sample.lat_deg, sample.lon_deg, sample.alt_m)
-        x = self._ekf.x
-        position = np.array([north, east, down]) + x[VELOCITY] * age
+        position = np.array([north, east, down]) + moved[:3]
         if _finite(sample.vel_ned):
-            z = np.concatenate([position, sample.vel_ned])
+            z = np.concatenate([position, np.asarray(sample.vel_ned, dtype=float) + moved[3:]])
             h, r = self._h_gps, self._r_gps
         else:
             z, h, r = position, self._h_gps[:3], self._r_gps[:3, :3]
-        return self._update(z, h, h @ x, r)
+        return self._update(z, h, h @ self._ekf.x, r)
+
+    def motion_since(self, t: float) -> np.ndarray:
+        """[Δp (3, m), Δv (3, m/s)] NED: the position and velocity increments the IMU
+        predictions integrated from time ``t`` (s) to the latest IMU sample — the motion the
+        filter believes happened, without the corrections made in between. Linear between the
+        two IMU samples around ``t``; zero for ``t`` at or after the latest sample; from the
+        oldest sample kept (``gps_max_age_s`` back, or since the start or a
+        :meth:`reset_from`) for a ``t`` before it."""
+        motion = self._motion
+        if not motion or t >= motion[-1][0]:
+            return np.zeros(6)
+        latest = np.array(motion[-1][1:])
+        i = len(motion) - 1
+        while i > 0 and motion[i - 1][0] > t:
+            i -= 1
+        if i == 0:
+            return latest - np.array(motion[0][1:])
+        (t0, *a), (t1, *b) = motion[i - 1], motion[i]
+        w = (t - t0) / (t1 - t0)
+        return latest - (np.array(a) + w * (np.array(b) - np.array(a)))
 
     def update_mag(self, sample: MagSample) -> bool:
         """Correct the heading with a compass reading (gauss, body FRD)."""

@@ -2,7 +2,11 @@
 
 This module owns the frozen parameter dataclasses of the Kalman branch filters
 (:mod:`.branch_filter`) and of the dynamic-model branch (:mod:`.dynamic_model`) and their
-loader (through :mod:`companion.config`: a bad value fails naming the file, key and range).
+loader (through :mod:`companion.config`: a bad value fails naming the file, key and range),
+and the link files ``configs/filters/NAME.toml`` (:func:`load_named_link_filter_config`): what
+one kind of link's sensor time stamps mean, set over those defaults — today the GNSS receiver
+lag between a fix's measurement and its stamp (``ardupilot``: ArduPilot stamps GPS_RAW_INT on
+reception).
 Values are SI inside (m, s, rad); the TOML keeps degrees in keys named ``_deg``. Each key's
 meaning, unit and source is documented in ``configs/perception/filters.toml``.
 """
@@ -10,7 +14,7 @@ meaning, unit and source is documented in ``configs/perception/filters.toml``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from companion.config import ConfigTable, load_toml
@@ -41,6 +45,7 @@ class MeasurementNoise:
     accel_tilt_every: int
     lidar_max_tilt_rad: float
     gps_max_age_s: float
+    gps_receiver_lag_s: float
 
 
 @dataclass(frozen=True)
@@ -103,6 +108,7 @@ def _read_measurement(t: ConfigTable) -> MeasurementNoise:
         accel_tilt_every=t.integer("accel_tilt_every", 1, 1000),
         lidar_max_tilt_rad=_positive_deg(t, "lidar_max_tilt_deg", 89.0),
         gps_max_age_s=t.number("gps_max_age_s", 0.0, 10.0),
+        gps_receiver_lag_s=t.number("gps_receiver_lag_s", 0.0, 1.0),
     )
     t.finish()
     return config
@@ -145,3 +151,20 @@ def load_filter_config(path: str | Path) -> FilterConfig:
 def load_named_filter_config(name: str = "filters") -> FilterConfig:
     """:func:`load_filter_config` of ``configs/perception/NAME.toml``."""
     return load_filter_config(config_dir() / "perception" / f"{name}.toml")
+
+
+def load_link_filter_config(base: FilterConfig, path: str | Path) -> FilterConfig:
+    """``base`` with what a link file sets (``configs/filters/NAME.toml``: ``[measurement]
+    gps_receiver_lag_s``, s, 0–1, required); any other key is an error naming the file."""
+    root = load_toml(path)
+    t = root.section("measurement")
+    lag = t.number("gps_receiver_lag_s", 0.0, 1.0)
+    t.finish()
+    root.finish()
+    return replace(base, measurement=replace(base.measurement, gps_receiver_lag_s=lag))
+
+
+def load_named_link_filter_config(link: str, name: str = "filters") -> FilterConfig:
+    """:func:`load_named_filter_config` of ``name`` with ``configs/filters/LINK.toml`` over it."""
+    return load_link_filter_config(load_named_filter_config(name),
+                                   config_dir() / "filters" / f"{link}.toml")

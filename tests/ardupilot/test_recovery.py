@@ -40,8 +40,12 @@ GLITCH_AT_S, GLITCH_FOR_S = 4.0, 8.0
 #: 0.10 m), not in all: 0.66 m (GPS1 3 m, set-points 0.94 s apart) and 2.73 m (GPS2, 2.16 s
 #: apart) on the loaded 2-core machine, the ``starved`` of the MEASURED line (README.md)
 GLITCH_LIMIT_M = 1.0
-#: ... from the glitch to 3 s after it, ``obs_sta`` in wind (0.39 m measured in one run)
-OBS_STA_WINDOW_LIMIT_M = 1.0
+#: ... over the whole mission, ``obs_sta`` in wind: issue 14's 0.5 m (0.14–0.17 m measured in
+#: seven flights with the GNSS fixes fused at their measurement time, 0.39–0.48 m before)
+OBS_STA_LIMIT_M = 0.5
+#: what ArduPilot's sensor stamps mean (configs/filters/ardupilot.toml: its GPS fixes are
+#: stamped on reception, SIM_GPSn_LAG_MS = 0.1 s after the measurement), for every flight here
+LINK_FILTERS = "ardupilot"
 #: the companion's set-points are due every 0.04 s of autopilot time: a wall-clock gap between
 #: two beyond this (s) means it was starved of CPU (reported with every tracking number)
 STARVED_S = 0.15
@@ -94,7 +98,7 @@ def _fly_glitch(copter, sim, tmp_path: Path, receiver: int, metres: float,
     scenario = dataclasses.replace(_scenario("upath", max_false_alarms=10_000),
                                    controller=controller)
     result = run_live(copter.url, scenario, tmp_path / "run", status=clock.status,
-                      max_duration_s=150.0)
+                      max_duration_s=150.0, link_filters=LINK_FILTERS)
     assert "on" in marks and "off" in marks, marks
     return (result.summary, _tracking(tmp_path / "run"), clock.run_time(marks["on"]),
             clock.run_time(marks["off"]), clock)
@@ -186,7 +190,8 @@ def test_frozen_gyro1_makes_ardupilot_drop_imu1_until_the_run_ends(quad, tmp_pat
     clock.at_phase("mission", 3.0, lambda: marks.setdefault("on", sim.set("SIM_GYR_FAIL_MSK",
                                                                           1.0)))
     result = run_live(copter.url, _scenario("upath", max_false_alarms=10_000),
-                      tmp_path / "run", status=clock.status, max_duration_s=150.0)
+                      tmp_path / "run", status=clock.status, max_duration_s=150.0,
+                      link_filters=LINK_FILTERS)
     on_t = clock.run_time(marks["on"])
     events = result.summary["events"]
     excluded = [e for e in events if e.get("action") == "exclude_imu"]
@@ -248,7 +253,7 @@ def test_lidar1_identified_moves_ekf3_height_onto_the_barometer(quad, tmp_path: 
         scenario = dataclasses.replace(_scenario("upath", max_false_alarms=10_000),
                                        companion_faults=(fault,))
         result = run_live(copter.url, scenario, tmp_path / "run", status=clock.status,
-                          max_duration_s=150.0)
+                          max_duration_s=150.0, link_filters=LINK_FILTERS)
         on_t = clock.phases["mission"] + GLITCH_AT_S
         events = result.summary["events"]
         height = [e for e in events if e.get("action") == "height_source"]
@@ -276,11 +281,12 @@ WIND = (("SIM_WIND_SPD", 5.0), ("SIM_WIND_DIR", 90.0), ("SIM_WIND_TURB", 1.0))
 def test_gps1_glitch_obs_sta_in_wind_stays_on_the_reference(quad, tmp_path: Path) -> None:
     """``controller = "obs_sta"`` (our law on the voted estimate through SET_ATTITUDE_TARGET)
     in SIM_WIND 5 m/s + 1 m/s turbulence, SIM_GPS1_GLTCH 3 m for 8 s: gps1 identified, no
-    fallback, the truth within 1.0 m (OBS_STA_WINDOW_LIMIT_M) of the reference from the
-    glitch until 3 s after it ended (issue 14: 0.84 m before; measured 0.39 m); landed. The
-    whole mission's maximum is reported, not
-    asserted: 0.51–0.53 m in two tier runs, at the eastward leg into the wind after the glitch,
-    where all three branches lag the truth by ~0.3 m at 1 m/s (README.md)."""
+    fallback, the truth within 0.5 m (OBS_STA_LIMIT_M, issue 14; 0.84 m in the issue) of the
+    reference over the whole mission; landed. Measured 0.14–0.17 m since the branch filters
+    fuse a GNSS fix at its measurement time (its stamp less ArduPilot's receiver lag,
+    configs/filters/ardupilot.toml) moved forward by the IMU-propagated motion, 0.39–0.48 m
+    before: the fix's velocity, fused as the velocity of now 0.27 s after its measurement, made
+    every branch trail the truth by ≈ 0.2 m at 1 m/s (README.md)."""
     copter, sim = quad
     for name, value in WIND:
         sim.set(name, value)
@@ -294,5 +300,5 @@ def test_gps1_glitch_obs_sta_in_wind_stays_on_the_reference(quad, tmp_path: Path
     events = summary["events"]
     assert any(e["kind"] == "identified" and e.get("sensor") == "gps1" for e in events), events
     assert not [e for e in events if e["kind"] == "fallback"], events
-    assert max(glitch) <= OBS_STA_WINDOW_LIMIT_M, glitch
+    assert worst <= OBS_STA_LIMIT_M, (worst_t - on_t, worst, _starved(tmp_path / "run"))
     assert summary["outcome"] == "landed"
