@@ -25,6 +25,7 @@ from importlib.metadata import PackageNotFoundError, version
 from typing import Any, TypeVar
 
 from companion.config import InputError
+from companion.estimation.filter_config import LINK_FILTERS
 from companion.model.params import VEHICLES
 
 EXIT_OK, EXIT_CHECKS_FAILED, EXIT_USAGE = 0, 1, 2
@@ -227,7 +228,8 @@ def _run(args: argparse.Namespace) -> int:
                           signing_key=args.signing_key,
                           allow_vehicle_faults=args.allow_vehicle_faults,
                           max_duration_s=args.max_duration, clock=args.clock,
-                          status=lambda line: print(f"ftc run: {line}", flush=True))
+                          status=lambda line: print(f"ftc run: {line}", flush=True),
+                          link_filters=None if args.link_filters == "none" else args.link_filters)
     except (PermissionError, FaultError, ValueError) as exc:
         print(f"ftc run: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -520,14 +522,19 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--clock", choices=("autopilot", "wall"), default="autopilot",
                      help="the run's clock: the autopilot's time (default; right with ArduPilot "
                           "SITL's --speedup N), or the wall clock")
+    run.add_argument("--link-filters", choices=(*LINK_FILTERS, "none"), default="ardupilot",
+                     help="what the link's GPS time stamps mean (configs/filters/NAME.toml): "
+                          "ardupilot (default: ArduPilot stamps a fix on reception, its "
+                          "receiver's lag after the measurement — set the aircraft's lag in the "
+                          "file), or none for a link stamped at the measurement (ftc sitl)")
     run.set_defaults(handler=_run)
 
     script = commands.add_parser(
         "ardupilot-script", help="write the Lua mixer script and parameter file for ArduPilot",
         description="Write DIR/scripts/ftc_mixer.lua (ArduPilot's dynamic motor matrix with the "
-                    "offline mixing table's feasible entries, generated from companion/control) "
-                    "and DIR/ftc_mixer.parm (FRAME_CLASS 17, SCR_ENABLE, SERVOn_FUNCTION). The "
-                    "script loads the entry the companion asks for with PARAM_SET FTC_MIX.")
+                    "offline mixing table's feasible and yaw-free entries, generated from "
+                    "companion/control) and DIR/ftc_mixer.parm (FRAME_CLASS 17, SCR_ENABLE, "
+                    "SERVOn_FUNCTION). The script loads the entry the companion asks for with PARAM_SET FTC_MIX.")
     script.add_argument("--vehicle", default="modulo_x8", choices=VEHICLES,
                         help="vehicle config (only modulo_x8 has a mixing table)")
     script.add_argument("--out", required=True, type=Path, metavar="DIR",

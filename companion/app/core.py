@@ -536,7 +536,13 @@ class Companion:
         result.reference = reference
         if t < self._next_setpoint:
             return
-        self._next_setpoint = t + 1.0 / self.config.setpoint_hz
+        # the next one is due a period after this one was due, not after the tick that
+        # carried it: live, the run clock moves in the autopilot's 20 ms IMU steps, and
+        # ``t + period`` made 25 Hz into 16.7 Hz (0.06 s apart, measured on real SITL); a
+        # set-point more than a period late starts the schedule again from now
+        period = 1.0 / self.config.setpoint_hz
+        due = self._next_setpoint + period
+        self._next_setpoint = due if due > t else t + period
         if self.controller is None:
             command = PositionTarget(
                 tuple(reference.position_ned), tuple(reference.velocity_ned),

@@ -20,6 +20,9 @@ from pathlib import Path
 from companion.config import ConfigTable, load_toml
 from companion.model.params import config_dir
 
+#: the link files shipped in ``configs/filters/`` (what ``ftc run --link-filters`` accepts)
+LINK_FILTERS = ("ardupilot",)
+
 
 @dataclass(frozen=True)
 class ProcessNoise:

@@ -44,3 +44,27 @@ def test_bad_url_missing_scenario_and_malformed_toml_exit_2_naming_them(tmp_path
     broken.write_text("name = \n")
     assert main(["scenario", str(broken), "--out", out]) == EXIT_USAGE
     assert "broken.toml" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv, expected", [
+    ([], "ardupilot"), (["--link-filters", "none"], None),
+    (["--link-filters", "ardupilot"], "ardupilot")])
+def test_run_tells_the_companion_what_the_links_gps_stamps_mean(monkeypatch, tmp_path, argv,
+                                                                 expected) -> None:
+    """Pass: ``ftc run`` flies with configs/filters/ardupilot.toml (ArduPilot's receiver lag)
+    unless told ``--link-filters none`` (a link stamped at the measurement, ftc sitl); an
+    unknown name is a usage error (exit 2) before anything connects."""
+    import companion.app.live as live
+    seen = []
+
+    def fake_run_live(url, scenario, out, **kwargs):
+        seen.append(kwargs["link_filters"])
+        raise ValueError("stop here")
+
+    monkeypatch.setattr(live, "run_live", fake_run_live)
+    base = ["run", "--connect", "tcp:127.0.0.1:1", "--scenario", "nofault_hover",
+            "--out", str(tmp_path / "run")]
+    assert main([*base, *argv]) == EXIT_USAGE
+    assert seen == [expected]
+    assert main([*base, "--link-filters", "nmea"]) == EXIT_USAGE
+    assert seen == [expected]

@@ -23,10 +23,11 @@ import pytest
 
 from companion.config import ConfigError
 from companion.estimation.branch_filter import BranchFilter
-from companion.estimation.filter_config import (load_link_filter_config, load_named_filter_config,
+from companion.estimation.filter_config import (LINK_FILTERS, load_link_filter_config,
+                                                load_named_filter_config,
                                                 load_named_link_filter_config)
 from companion.model.geodesy import GeodeticOrigin
-from companion.model.params import GRAVITY_M_S2
+from companion.model.params import GRAVITY_M_S2, config_dir
 from companion.samples import GpsSample, ImuSample, MagSample
 
 ORIGIN = GeodeticOrigin(-35.3632621, 149.1652374, 584.09)
@@ -193,3 +194,11 @@ def test_a_bad_link_file_names_file_key_and_range(tmp_path: Path, text: str,
     assert "bad_link.toml" in message
     for name in names:
         assert name in message
+
+
+def test_every_shipped_link_file_can_be_named() -> None:
+    """Pass: the names ``ftc run --link-filters`` accepts (besides ``none``) are exactly the
+    files of configs/filters/, and each loads."""
+    assert set(LINK_FILTERS) == {p.stem for p in (config_dir() / "filters").glob("*.toml")}
+    for name in LINK_FILTERS:
+        load_named_link_filter_config(name)
