@@ -21,6 +21,7 @@ from companion.model.params import VehicleParams
 from companion.samples import Sample
 from sitl.physics.plant import Plant
 from sitl.physics.state import MotorTruth, TruthState
+from sitl.sensors import Sensor
 from sitl.sensors.suite import SensorSuite, SensorSuiteConfig
 from sitl.wind import WindConfig, WindModel
 
@@ -48,13 +49,14 @@ class World:
         self.seed = seed
         self.plant = Plant(vehicle, rate_hz, position_ned, yaw_rad, pwm_us)
         self.dt = self.plant.dt
+        self._n_motors = vehicle.n_motors
         self._steps = 0
         sensor_seed, wind_seed, fault_seed = np.random.SeedSequence(seed).spawn(3)
         self.sensors = SensorSuite(sensors, vehicle.n_motors, vehicle.rotor.f_max_n, sensor_seed)
         self._wind_seed = wind_seed
         self.wind = None if wind is None else WindModel(wind, np.random.default_rng(wind_seed), self.dt)
         self.faults = FaultSchedule(faults, np.random.default_rng(fault_seed))
-        self._pending = [(sensor, deque()) for sensor in self.sensors.sensors]
+        self._feeds = [_Feed(sensor) for sensor in self.sensors.sensors]
         self.air_velocity_ned: tuple[float, float, float] = _ZERO3
         self.wind_force_ned: tuple[float, float, float] = _ZERO3
 
@@ -87,8 +89,8 @@ class World:
 
     def step(self, pwm_us: Sequence[float]) -> list[Sample]:
         """Advance one plant step with motor PWM commands (µs, vehicle motor order)."""
-        t0 = self.t
-        n = self.vehicle.n_motors
+        t0 = self._steps * self.dt     # self.t, inlined: this runs every step
+        n = self._n_motors
         effectiveness = self.faults.motor_effectiveness(n, t0)
         stuck = self.faults.motors_stuck(n, t0)
         if self.wind is not None:
@@ -98,28 +100,44 @@ class World:
             self.air_velocity_ned, self.wind_force_ned = self.wind.step(t0, -s[2], airspeed)
         self.plant.step(pwm_us, effectiveness, stuck, self.air_velocity_ned, self.wind_force_ned)
         self._steps += 1
-        return self._sample(self.t)
+        return self._sample(self._steps * self.dt)
 
     def _sample(self, t: float) -> list[Sample]:
         """Measure every sensor due at ``t`` (s) and deliver what its latency releases now.
 
-        With no fault scheduled the fault schedule would return every field unchanged, so the
-        measurement is queued as it is (this runs every step for every sensor)."""
+        This runs every step for every sensor, so it does no work it need not: a sensor is
+        asked whether it is due only from the step its clock can be due at
+        (:meth:`Sensor.next_due_step`); the motors' truth is built only for a sensor that
+        reads it; a sensor no scheduled fault targets gives its samples directly
+        (:meth:`Sensor.sample`: the fault schedule would return its fields unchanged), and
+        one whose latency releases them at once skips its queue."""
         truth = self.plant.truth()
-        motors = self.plant.motors()
-        faulted = bool(self.faults.faults)
+        motors = None
+        faults = self.faults.faults
+        targeted = {fault.target for fault in faults} if faults else ()
+        step = self._steps
         due_by = t + _EPS_S
         delivered: list[Sample] = []
-        for sensor, queue in self._pending:
-            if sensor.due(t):
-                fields = sensor.measure(truth, motors)
-                if faulted:
-                    fields = self._inject(sensor.target, t, fields)
-                if fields is not None:
-                    queue.append((t + sensor.latency_s, t, fields))
+        for feed in self._feeds:
+            sensor, queue = feed.sensor, feed.queue
+            if step >= feed.next_step:
+                if sensor.due(t):
+                    if motors is None and sensor.reads_motors:
+                        motors = self.plant.motors()
+                    if sensor.target in targeted:
+                        fields = self._inject(sensor.target, t,
+                                              sensor.measure(truth, motors))
+                        samples = [] if fields is None else sensor.to_samples(t, fields)
+                    else:
+                        samples = sensor.sample(t, truth, motors)
+                    released = t + sensor.latency_s
+                    if not queue and released <= due_by:
+                        delivered.extend(samples)
+                    else:
+                        queue.append((released, samples))
+                feed.next_step = sensor.next_due_step(self.dt, step)
             while queue and queue[0][0] <= due_by:
-                _, t_measured, fields = queue.popleft()
-                delivered.extend(sensor.to_samples(t_measured, fields))
+                delivered.extend(queue.popleft()[1])
         return delivered
 
     def _inject(self, target: str, t: float, fields: dict[str, np.ndarray]) -> dict[str, np.ndarray] | None:
@@ -131,3 +149,15 @@ class World:
                 return None
             out[name] = faulted
         return out
+
+
+class _Feed:
+    """One sensor of the world, its samples in flight (delivery time s, samples) and the
+    first world step at which it can be due (:meth:`Sensor.next_due_step`)."""
+
+    __slots__ = ("sensor", "queue", "next_step")
+
+    def __init__(self, sensor: Sensor) -> None:
+        self.sensor = sensor
+        self.queue: deque[tuple[float, list[Sample]]] = deque()
+        self.next_step = 0

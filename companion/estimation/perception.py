@@ -191,23 +191,25 @@ class Perception:
         if not finite(sample):
             self.rejected += 1   # the link rejects these; a pipeline fed otherwise is guarded too
             return
-        if isinstance(sample, MotorPwmSample):
-            self._pwm = sample.pwm_us
-            return
         kind = _KINDS.get(type(sample))
         if kind is None:
+            if isinstance(sample, MotorPwmSample):
+                self._pwm = sample.pwm_us
             return
-        previous = self._latest.get((kind, sample.instance))
+        instance = sample.instance
+        key = (kind, instance)
+        previous = self._latest.get(key)
         if previous is not None:
-            self._previous[(kind, sample.instance)] = previous
-        self._latest[(kind, sample.instance)] = sample
-        self._track_silence(kind, sample.instance, t)
+            self._previous[key] = previous
+        self._latest[key] = sample
+        self._track_silence(kind, instance, t)
         self._track_frozen(sample)
-        branches = [b for b in BRANCHES if self._route[(b, kind)] == sample.instance]
-        for branch in branches:
-            self._feed(self.filters[branch], kind, sample)
-            if branch in self._backups:
-                self._feed(self._backups[branch], kind, sample)
+        route = self._route
+        for branch in BRANCHES:
+            if route[(branch, kind)] == instance:
+                self._feed(self.filters[branch], kind, sample)
+                if branch in self._backups:
+                    self._feed(self._backups[branch], kind, sample)
 
     @staticmethod
     def _feed(branch: BranchFilter, kind: str, sample: Sample) -> None:
@@ -289,21 +291,28 @@ class Perception:
         if isinstance(sample, ImuSample):
             readings = (("gyro", sample.gyro), ("accel", sample.accel))
         elif isinstance(sample, RangeSample) and sample.min_m < sample.distance_m < sample.max_m:
-            readings = (("lidar", sample.distance_m),)
+            readings = (("lidar", (sample.distance_m,)),)
         else:
             return
+        instance = sample.instance
         for kind, value in readings:
             lsb = self._frozen_lsb.get(kind)
             if lsb is None:
                 continue   # not checked
-            key = f"{kind}{sample.instance + 1}"
-            code = np.rint(np.array(value, dtype=float, ndmin=1) / lsb)
+            key = f"{kind}{instance + 1}"
+            # scalar per axis (1–3 values at IMU rate; numpy's per-call overhead dominated):
+            # round() rounds half to even as np.rint does, and the codes are exact integers
+            try:
+                code = tuple([round(v / lsb) for v in value])
+            except OverflowError:   # a finite reading beyond float range in LSBs: ±inf codes
+                code = tuple([round(c) if math.isfinite(c) else c
+                              for c in (v / lsb for v in value)])
             own = self._readings.get(key)
-            if own is None or not (own.code == code).all():   # same shapes
+            if own is None or own.code != code:   # same lengths
                 self._readings[key] = _Frozen(code, lsb, sample.t, sample.t)
             else:
                 own.repeat(sample.t)
-            twin = self._readings.get(f"{kind}{2 - sample.instance}")
+            twin = self._readings.get(f"{kind}{2 - instance}")
             if twin is not None:
                 twin.witness(code)
 
@@ -519,31 +528,32 @@ class Perception:
 @dataclass
 class _Frozen:
     """A checked sensor's latest reading as codes (multiples of ``lsb``, its wire encoding's
-    LSB), since when it has been the same, when it was last seen, and the code range of its
-    twin's readings over that time (None until the twin reports). A twin reading counts once
-    this sensor has repeated itself after it (:meth:`repeat`): a twin that moves just before
-    this sensor's next sample is no evidence against it yet."""
+    LSB; one integer per axis), since when it has been the same, when it was last seen, and the
+    per-axis code range of its twin's readings over that time (None until the twin reports). A
+    twin reading counts once this sensor has repeated itself after it (:meth:`repeat`): a twin
+    that moves just before this sensor's next sample is no evidence against it yet. Per-axis
+    tuples of ints, not arrays: this runs per IMU sample on 1–3 values."""
 
-    code: np.ndarray
+    code: tuple[int, ...]
     lsb: float
     since: float
     last: float
-    lo: np.ndarray | None = None
-    hi: np.ndarray | None = None
-    pending: tuple[np.ndarray, np.ndarray] | None = None   # twin's code range since ``last``
+    lo: tuple[int, ...] | None = None
+    hi: tuple[int, ...] | None = None
+    pending: tuple[tuple[int, ...], tuple[int, ...]] | None = None   # twin's range since ``last``
 
-    def witness(self, code: np.ndarray) -> None:
+    def witness(self, code: tuple[int, ...]) -> None:
         """The twin read ``code`` after this sensor's latest reading."""
         self.pending = (code, code) if self.pending is None else (
-            np.minimum(self.pending[0], code), np.maximum(self.pending[1], code))
+            tuple(map(min, self.pending[0], code)), tuple(map(max, self.pending[1], code)))
 
     def repeat(self, t: float) -> None:
         """This sensor read the same code again at ``t``: the twin's pending readings count."""
         self.last = t
         if self.pending is not None:
             lo, hi = self.pending
-            self.lo = lo if self.lo is None else np.minimum(self.lo, lo)
-            self.hi = hi if self.hi is None else np.maximum(self.hi, hi)
+            self.lo = lo if self.lo is None else tuple(map(min, self.lo, lo))
+            self.hi = hi if self.hi is None else tuple(map(max, self.hi, hi))
             self.pending = None
 
     def twin_span(self) -> float:
@@ -551,7 +561,10 @@ class _Frozen:
         between two adjacent codes), SI."""
         if self.lo is None or self.hi is None:
             return 0.0
-        return float(np.linalg.norm(np.maximum(self.hi - self.lo - 1.0, 0.0))) * self.lsb
+        # integer spreads (codes): their sum of squares is exact (spreads of a 16-bit wire
+        # encoding, far below 2**26), so this equals np.linalg.norm of them bit for bit
+        spread = [max(h - lo - 1, 0) for lo, h in zip(self.lo, self.hi)]
+        return math.sqrt(sum(d * d for d in spread)) * self.lsb
 
 
 def _heading(field_body: Sequence[float], roll: float, pitch: float) -> float:

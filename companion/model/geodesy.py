@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
 import pymap3d
 
 
@@ -41,7 +42,9 @@ class GeodeticOrigin:
         return float(n), float(e), float(d)
 
     def to_geodetic(self, north: float, east: float, down: float) -> tuple[float, float, float]:
-        """North, east, down (m) about this origin as latitude, longitude (deg), altitude (m)."""
-        lat, lon, alt = pymap3d.ned2geodetic(north, east, down,
-                                             self.lat_deg, self.lon_deg, self.alt_m)
+        """North, east, down (m) about this origin as latitude, longitude (deg), altitude (m);
+        a non-finite input gives NaN, quietly."""
+        with np.errstate(invalid="ignore", over="ignore"):
+            lat, lon, alt = pymap3d.ned2geodetic(north, east, down,
+                                                 self.lat_deg, self.lon_deg, self.alt_m)
         return float(lat), float(lon), float(alt)

@@ -113,11 +113,15 @@ class PolynomialRotor:
         """(thrust N, reaction torque N·m, speed rad/s) for one PWM: the plant's per-step call."""
         if pwm_us <= self.pwm_min_us:
             return 0.0, 0.0, 0.0
-        u = min(self.pwm_max_us, pwm_us) / 1000.0       # _u and _cubic inlined: the hot path
+        # _u, _cubic and max(0, ·) inlined as comparisons (the same values): the hot path
+        pwm_max = self.pwm_max_us
+        u = (pwm_us if pwm_us < pwm_max else pwm_max) / 1000.0
         a3, a2, a1, a0 = self.thrust_poly
         b3, b2, b1, b0 = self.torque_poly
-        f = max(0.0, ((a3 * u + a2) * u + a1) * u + a0)           # eq 2.27
-        tau = max(0.0, ((b3 * u + b2) * u + b1) * u + b0)         # eq 2.28
+        f = ((a3 * u + a2) * u + a1) * u + a0                    # eq 2.27
+        tau = ((b3 * u + b2) * u + b1) * u + b0                  # eq 2.28
+        f = f if f > 0.0 else 0.0
+        tau = tau if tau > 0.0 else 0.0
         return f, tau, self.omega_max_rad_s * math.sqrt(f / self.f_max_n)
 
     def pwm_for_thrust(self, thrust_n: float) -> float:

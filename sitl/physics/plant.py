@@ -99,7 +99,11 @@ class Plant:
         healthy, effs = self._healthy_thrust, self._effectiveness
         for i, cmd in enumerate(pwm_us):
             if not stuck[i]:
-                cmd = lo if not isfinite(cmd) else min(hi, max(lo, cmd))
+                # saturation to [lo, hi] (min(hi, max(lo, cmd)) as comparisons: the same value)
+                if not isfinite(cmd) or cmd < lo:
+                    cmd = lo
+                elif cmd > hi:
+                    cmd = hi
                 pwm_cmd[i] = cmd
                 pwm_state[i] += gain * (cmd - pwm_state[i])
             l_i = effectiveness[i]
@@ -158,15 +162,9 @@ class Plant:
         if s is self._truth_of:
             return self._truth
         self._truth_of = s
-        self._truth = TruthState(
-            t=self.t,
-            position_ned=(s[0], s[1], s[2]),
-            velocity_ned=(s[3], s[4], s[5]),
-            quaternion=(s[6], s[7], s[8], s[9]),
-            rates_body=(s[10], s[11], s[12]),
-            specific_force_body=self._specific_force,
-            on_ground=self.on_ground,
-        )
+        self._truth = TruthState(       # t, position, velocity, quaternion, rates, force, ground
+            self.t, (s[0], s[1], s[2]), (s[3], s[4], s[5]), (s[6], s[7], s[8], s[9]),
+            (s[10], s[11], s[12]), self._specific_force, self.on_ground)
         return self._truth
 
     def motors(self) -> MotorTruth:

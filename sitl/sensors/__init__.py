@@ -11,6 +11,10 @@ drives every sensor of a :class:`~sitl.sensors.suite.SensorSuite` the same way::
             samples = sensor.to_samples(t, fields)      # list of companion.samples.Sample
             ...                                         # delivered sensor.latency_s later
 
+(``sensor.sample(t, truth, motors)`` is the same without fault injection; the world asks
+``due`` only from :meth:`Sensor.next_due_step` on, and builds ``motors`` only for a sensor
+that reads them.)
+
 Field names, units and frames per kind: IMU ``accel`` (m/s², body FRD, specific force) and
 ``gyro`` (rad/s, body FRD); GPS ``position`` (m, NED about the origin) and ``velocity`` (m/s,
 NED); magnetometer ``field`` (gauss, body FRD); rangefinder ``distance`` (1-vector, m, along the
@@ -98,6 +102,10 @@ class Sensor(ABC):
         self.latency_s = latency_s
         self._next_k = 0
 
+    #: whether :meth:`measure` reads its ``motors`` argument (the world builds the motors'
+    #: truth only for a sensor that does; the others get None)
+    reads_motors = False
+
     def due(self, t: float) -> bool:
         """True when simulated time ``t`` (s) has reached the next sample time.
 
@@ -110,9 +118,23 @@ class Sensor(ABC):
         self._next_k = math.floor(periods) + 1
         return True
 
+    def next_due_step(self, dt: float, step: int) -> int:
+        """The first k > ``step`` for which :meth:`due` at ``t = k·dt`` (a world's clock of
+        step ``dt``, s) is true, by the same floating-point expression as :meth:`due`: the world
+        need not ask before that step (the answer would be False, and change nothing)."""
+        rate = self.rate_hz
+        k = step + 1
+        if (k * dt) * rate + _CLOCK_EPS >= self._next_k:
+            return k          # due every step (a sensor at the world's rate)
+        k = max(k, math.floor((self._next_k - _CLOCK_EPS) / (rate * dt)) - 1)   # ≤ the answer
+        while (k * dt) * rate + _CLOCK_EPS < self._next_k:
+            k += 1
+        return k
+
     @abstractmethod
-    def measure(self, truth: TruthState, motors: MotorTruth) -> Fields:
-        """The sensor's reading of ``truth``/``motors`` now, with noise, bias and offsets.
+    def measure(self, truth: TruthState, motors: MotorTruth | None) -> Fields:
+        """The sensor's reading of ``truth``/``motors`` now, with noise, bias and offsets
+        (``motors`` may be None for a sensor that does not read them, :attr:`reads_motors`).
 
         Advances the sensor's noise processes; called once per due sample time.
         """
@@ -123,6 +145,12 @@ class Sensor(ABC):
 
         Empty when the reading is not valid (e.g. a rangefinder out of its range).
         """
+
+    def sample(self, t: float, truth: TruthState, motors: MotorTruth | None) -> list[Sample]:
+        """``to_samples(t, measure(truth, motors))``: the samples of a reading no fault edits
+        (a sensor may override it to build the same values on floats, without the fields'
+        arrays: the world calls it at every sample time of every untargeted sensor)."""
+        return self.to_samples(t, self.measure(truth, motors))
 
 
 class InstanceTable:

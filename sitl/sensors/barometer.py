@@ -70,9 +70,16 @@ class Barometer(Sensor):
         self._white = NoiseBlock(rng, [config.noise_pa])
         self._drift = RandomWalk(rng, [0.0], [config.drift_pa_rts / math.sqrt(config.rate_hz)])
 
-    def measure(self, truth: TruthState, motors: MotorTruth) -> Fields:
+    def _reading(self, truth: TruthState) -> float:
+        """The pressure (Pa): (ISA pressure + white noise) + drift, on floats."""
         pressure = isa_pressure_pa(self._alt0_m - truth.position_ned[2])
-        return {"pressure": pressure + self._white.next() + self._drift.next()}
+        return (pressure + self._white.next_values()[0]) + self._drift.next_values()[0]
+
+    def measure(self, truth: TruthState, motors: MotorTruth | None) -> Fields:
+        return {"pressure": np.array([self._reading(truth)])}
 
     def to_samples(self, t: float, fields: Fields) -> list[Sample]:
         return [BaroSample(t, self.instance, float(fields["pressure"][0]), self._temperature_c)]
+
+    def sample(self, t: float, truth: TruthState, motors: MotorTruth | None) -> list[Sample]:
+        return [BaroSample(t, self.instance, self._reading(truth), self._temperature_c)]

@@ -79,6 +79,8 @@ class EscTelemetry(Sensor):
     ``f_max_n`` is the vehicle's per-motor thrust limit (N), the scale of the current model.
     """
 
+    reads_motors = True
+
     def __init__(self, config: EscConfig, n_motors: int, f_max_n: float,
                  rng: np.random.Generator) -> None:
         super().__init__(config.target, config.rate_hz, config.latency_s)

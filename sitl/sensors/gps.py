@@ -6,7 +6,8 @@ correlation time ``position_gm_tau_s`` — the receiver's own error (multipath, 
 — and ``c`` the error every receiver of the vehicle shares (:class:`CommonGpsError`: the
 atmosphere's delays and the satellites' orbit and clock errors, which side-by-side receivers
 tracking the same satellites see alike). Velocity (m/s, NED) reads ``truth + white noise``. :meth:`Gps.to_samples` converts the
-position to latitude/longitude/altitude with ``pymap3d.ned2geodetic`` about the origin (the
+position to latitude/longitude/altitude with ``pymap3d.ned2geodetic``'s WGS-84 conversion
+(:meth:`companion.model.geodesy.GeodeticOrigin.to_geodetic`) about the origin (the
 origin's altitude is used as the height of the reference point, so the altitude out is on the
 same datum as the origin's: MSL in this simulator, which has no geoid model).
 """
@@ -18,7 +19,6 @@ from dataclasses import dataclass
 import math
 
 import numpy as np
-import pymap3d
 
 from companion.config import ConfigTable
 from companion.samples import GpsSample, Sample
@@ -110,14 +110,14 @@ class Gps(Sensor):
                  common: CommonGpsError | None = None) -> None:
         super().__init__(config.target, config.rate_hz, config.latency_s)
         self._config = config
-        self._origin = origin
+        self._origin = origin.geodetic
         self._offset = np.array(config.offset_ned_m)
         self._white = NoiseBlock(rng, config.position_white_m + config.velocity_white_m_s)
         self._wander = GaussMarkov(rng, config.position_gm_m, config.position_gm_tau_s,
                                    1.0 / config.rate_hz)
         self._common = common
 
-    def measure(self, truth: TruthState, motors: MotorTruth) -> Fields:
+    def measure(self, truth: TruthState, motors: MotorTruth | None) -> Fields:
         white = self._white.next()
         position = np.array(truth.position_ned) + self._offset + white[:3] + self._wander.next()
         if self._common is not None:
@@ -126,9 +126,7 @@ class Gps(Sensor):
         return {"position": position, "velocity": velocity}
 
     def to_samples(self, t: float, fields: Fields) -> list[Sample]:
-        north, east, down = fields["position"].tolist()
-        o = self._origin
-        lat, lon, alt = pymap3d.ned2geodetic(north, east, down, o.lat_deg, o.lon_deg, o.alt_m)
+        lat, lon, alt = self._origin.to_geodetic(*fields["position"].tolist())
         c = self._config
-        return [GpsSample(t, self.instance, float(lat), float(lon), float(alt),
+        return [GpsSample(t, self.instance, lat, lon, alt,
                           as_vec3(fields["velocity"]), c.fix_type, c.satellites, c.hdop)]

@@ -63,16 +63,25 @@ class Imu(Sensor):
         self._bias = RandomWalk(rng, turn_on, [c.accel_bias_walk_m_s3_rthz / root_rate] * 3
                                 + [c.gyro_bias_walk_rad_s2_rthz / root_rate] * 3)
 
-    def measure(self, truth: TruthState, motors: MotorTruth) -> Fields:
-        # truth + white + bias per axis, (t + n) + b as the array sums did, on floats: the
-        # IMUs are sampled every 400 Hz step, and one numpy call costs more than these sums.
+    def _reading(self, truth: TruthState) -> tuple[float, float, float, float, float, float]:
+        """Accelerometer x, y, z (m/s²) and gyro x, y, z (rad/s), body FRD: truth + white +
+        bias per axis, (t + n) + b as the array sums did, on floats: the IMUs are sampled
+        every 400 Hz step, and one numpy call costs more than these sums."""
         fx, fy, fz = truth.specific_force_body
         p, q, r = truth.rates_body
         n = self._white.next_values()
         b = self._bias.next_values()
-        out = np.array(((fx + n[0]) + b[0], (fy + n[1]) + b[1], (fz + n[2]) + b[2],
-                        (p + n[3]) + b[3], (q + n[4]) + b[4], (r + n[5]) + b[5]))
+        return ((fx + n[0]) + b[0], (fy + n[1]) + b[1], (fz + n[2]) + b[2],
+                (p + n[3]) + b[3], (q + n[4]) + b[4], (r + n[5]) + b[5])
+
+    def measure(self, truth: TruthState, motors: MotorTruth | None) -> Fields:
+        out = np.array(self._reading(truth))
         return {"accel": out[:3], "gyro": out[3:]}
 
     def to_samples(self, t: float, fields: Fields) -> list[Sample]:
         return [ImuSample(t, self.instance, as_vec3(fields["accel"]), as_vec3(fields["gyro"]))]
+
+    def sample(self, t: float, truth: TruthState, motors: MotorTruth | None) -> list[Sample]:
+        # the floats of _reading as they are: what to_samples would read back from the arrays
+        ax, ay, az, p, q, r = self._reading(truth)
+        return [ImuSample(t, self.instance, (ax, ay, az), (p, q, r))]

@@ -58,14 +58,22 @@ class Magnetometer(Sensor):
                  rng: np.random.Generator) -> None:
         super().__init__(config.target, config.rate_hz, config.latency_s)
         self._field_ned = earth_field_ned(origin)
-        self._hard_iron = np.array(config.hard_iron_gauss)
+        self._hard_iron = tuple(map(float, config.hard_iron_gauss))
         self._white = NoiseBlock(rng, [config.noise_gauss] * 3)
 
-    def measure(self, truth: TruthState, motors: MotorTruth) -> Fields:
-        field = np.array(rotate_ned_to_body(truth.quaternion, self._field_ned))
-        field += self._hard_iron
-        field += self._white.next()
-        return {"field": field}
+    def _reading(self, truth: TruthState) -> tuple[float, float, float]:
+        """The field (gauss, body FRD): (rotated Earth field + hard iron) + white noise per
+        axis, on floats (the sums the arrays did: 100 samples a second, numpy costs more)."""
+        bx, by, bz = rotate_ned_to_body(truth.quaternion, self._field_ned)
+        hx, hy, hz = self._hard_iron
+        nx, ny, nz = self._white.next_values()
+        return ((bx + hx) + nx, (by + hy) + ny, (bz + hz) + nz)
+
+    def measure(self, truth: TruthState, motors: MotorTruth | None) -> Fields:
+        return {"field": np.array(self._reading(truth))}
 
     def to_samples(self, t: float, fields: Fields) -> list[Sample]:
         return [MagSample(t, self.instance, as_vec3(fields["field"]))]
+
+    def sample(self, t: float, truth: TruthState, motors: MotorTruth | None) -> list[Sample]:
+        return [MagSample(t, self.instance, self._reading(truth))]

@@ -65,18 +65,28 @@ class Rangefinder(Sensor):
         self._min_cos_tilt = math.cos(math.radians(config.max_tilt_deg))
         self._white = NoiseBlock(rng, [config.noise_m])
 
-    def measure(self, truth: TruthState, motors: MotorTruth) -> Fields:
+    def _reading(self, truth: TruthState) -> float:
+        """The distance (m; +inf when the beam misses), on floats."""
         _, x, y, _ = truth.quaternion
         cos_tilt = 1.0 - 2.0 * (x * x + y * y)
-        noise = self._white.next()  # drawn every time: the stream must not depend on attitude
+        # drawn every time: the stream must not depend on attitude
+        (noise,) = self._white.next_values()
         if cos_tilt <= self._min_cos_tilt:
-            return {"distance": np.array([math.inf])}
-        distance = -truth.position_ned[2] / cos_tilt + self._config.mount_height_m
-        return {"distance": distance + noise}
+            return math.inf
+        return (-truth.position_ned[2] / cos_tilt + self._config.mount_height_m) + noise
+
+    def measure(self, truth: TruthState, motors: MotorTruth | None) -> Fields:
+        return {"distance": np.array([self._reading(truth)])}
 
     def to_samples(self, t: float, fields: Fields) -> list[Sample]:
+        return self._samples(t, float(fields["distance"][0]))
+
+    def sample(self, t: float, truth: TruthState, motors: MotorTruth | None) -> list[Sample]:
+        return self._samples(t, self._reading(truth))
+
+    def _samples(self, t: float, distance: float) -> list[Sample]:
+        """The sample of a ``distance`` (m) within the valid range, else none."""
         c = self._config
-        distance = float(fields["distance"][0])
         if not c.min_m <= distance <= c.max_m:
             return []
         return [RangeSample(t, self.instance, distance, c.min_m, c.max_m)]

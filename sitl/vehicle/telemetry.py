@@ -66,11 +66,10 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
-import numpy as np
-import pymap3d
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.model.filters import lowpass_alpha
+from companion.model.geodesy import GeodeticOrigin
 from companion.model.params import GRAVITY_M_S2, VehicleParams
 from companion.samples import (BaroSample, EscSample, GpsSample, ImuSample, MagSample,
                                RangeSample, Sample)
@@ -480,11 +479,8 @@ class Telemetry:
 
     def _geodetic(self, snap: Snapshot) -> tuple[float, float, float]:
         """Truth as WGS-84 lat/lon (deg) and altitude (m, the home's datum: MSL)."""
-        n, e, d = snap.truth.position_ned
-        h = snap.home
-        with np.errstate(invalid="ignore", over="ignore"):  # non-finite truth → NaN → "unknown"
-            lat, lon, alt = pymap3d.ned2geodetic(n, e, d, h.lat_deg, h.lon_deg, h.alt_m)
-        return float(lat), float(lon), float(alt)
+        h = snap.home   # non-finite truth → NaN → "unknown"
+        return GeodeticOrigin(h.lat_deg, h.lon_deg, h.alt_m).to_geodetic(*snap.truth.position_ned)
 
     def _global_position(self, snap: Snapshot) -> list[Message]:
         lat, lon, alt = self._geodetic(snap)
