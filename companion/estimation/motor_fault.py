@@ -90,6 +90,13 @@ class MotorClassifier:
             return self._declare(t, motor, PARTIAL, estimate)
         return None
 
+    def declare_failed(self, t: float, motor: int, estimate: float) -> MotorFaultEvent | None:
+        """Declare ``motor`` (0-based) failed at ``t`` now, for a detector that has applied its
+        own persistence (the model detector's complete-loss path); None if it already was."""
+        if self.reported[motor] == FAILED:
+            return None
+        return self._declare(t, motor, FAILED, estimate)
+
     def clear(self, motor: int) -> None:
         """No meaningful estimate of ``motor`` now: its persistence timers restart."""
         self._below_failed[motor] = None

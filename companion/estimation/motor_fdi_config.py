@@ -58,6 +58,13 @@ class ModelConfig:
     min_throttle: float
     airborne_settle_s: float
     max_gap_s: float
+    # the complete-loss path: its own filters, bars and persistence
+    fast_derivative_time_constant_s: float
+    fast_command_lag_s: float
+    fast_residual_time_constant_s: float
+    fast_min_fit: float
+    fast_min_significance: float
+    fast_persist_s: float
 
 
 @dataclass(frozen=True)
@@ -133,6 +140,13 @@ def _model(t: ConfigTable) -> ModelConfig:
         min_throttle=t.number("min_throttle", 0.0, 1.0, lo_open=True, hi_open=True),
         airborne_settle_s=t.number("airborne_settle_s", 0.0, 60.0),
         max_gap_s=t.number("max_gap_s", 0.0, 10.0, lo_open=True),
+        fast_derivative_time_constant_s=t.number("fast_derivative_time_constant_s", 0.0, 1.0,
+                                                 lo_open=True),
+        fast_command_lag_s=t.number("fast_command_lag_s", 0.0, 1.0),
+        fast_residual_time_constant_s=t.number("fast_residual_time_constant_s", 0.0, 10.0),
+        fast_min_fit=t.number("fast_min_fit", 0.0, 1.0, lo_open=True),
+        fast_min_significance=t.number("fast_min_significance", 0.0, 1000.0),
+        fast_persist_s=t.number("fast_persist_s", 0.0, 10.0),
     )
     t.finish()
     return config

@@ -33,6 +33,17 @@ mixer keeps driving some healthy motors far above the median, and the next motor
 may stay at the median (real ArduPilot SITL, ``configs/fdi/motor.toml``), so a level test
 both names healthy motors and misses the next failure. Its estimate ``l̂_j·(1 − δ_j)`` then goes to the
 :class:`~companion.estimation.motor_fault.MotorClassifier`; every other motor is cleared.
+
+**Complete-loss path** (issue 15): a second residual of the same model with short filters
+(``fast_derivative_time_constant_s``, ``fast_command_lag_s``, ``fast_residual_time_constant_s``;
+its columns are the commands' through the same lag, the ones the filtered command contains)
+names motor j failed at once (:meth:`MotorClassifier.declare_failed`) when, continuously for
+``fast_persist_s``, it is significant (``fast_min_significance``), fits j (``fast_min_fit``)
+with an estimate at or below the failed level and the divergence signature holds: a dead
+motor is a large, fast residual, and the slow path's filters, not the evidence, take most of
+its ≈ 0.8 s (``configs/fdi/motor.toml``). A partial loss stays above the failed level and is
+left to the slow path.
+
 Nothing is judged until the mean throttle has stayed ≥ ``min_throttle`` for
 ``airborne_settle_s`` (take-off, ground contact) and a baseline exists, and an IMU gap longer
 than ``max_gap_s`` restarts the filters.
@@ -58,6 +69,44 @@ def opposite_motors(b: np.ndarray, weights: np.ndarray) -> tuple[int, ...]:
     return tuple(int(np.argmin(row)) for row in cosine)
 
 
+class _ResidualChain:
+    """One residual of the detector with its own filters (module docstring): the gyro's dirty
+    derivative (``derivative_s``), the commands' lag (``derivative_s + command_lag_s``, on each
+    motor's thrust f_j, N) and the residual's low-pass (``residual_s``)."""
+
+    def __init__(self, derivative_s: float, command_lag_s: float, residual_s: float,
+                 mass_kg: float, inertia_kg_m2: np.ndarray) -> None:
+        self._times = (derivative_s, derivative_s + command_lag_s, residual_s)
+        self._mass, self._inertia = mass_kg, inertia_kg_m2
+        self.reset()
+
+    def reset(self) -> None:
+        derivative_s, lag_s, residual_s = self._times
+        self._gyro = LowPass(derivative_s)
+        self._thrust = LowPass(lag_s)
+        self._residual = LowPass(residual_s)
+
+    def update(self, sample: ImuSample, b_declared: np.ndarray,
+               thrust: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The measured wrench (N, N·m, FRD) at ``sample`` and the commanded columns through
+        the lag, ``B_j·l̂_j·LP(f_j)`` (a_j / k) for ``b_declared`` = B·diag(l̂)."""
+        return self._measured(sample), b_declared * self._thrust.update(sample.t, thrust)
+
+    def filter(self, t: float, raw: np.ndarray) -> np.ndarray:
+        """The residual's low-pass of ``raw`` = k·u_cmd − u_meas at ``t`` (s)."""
+        return self._residual.update(t, raw)
+
+    def _measured(self, sample: ImuSample) -> np.ndarray:
+        """[−m·a_z, I·ω̇ + ω×(I·ω)] with ω̇ the gyro's dirty derivative s/(τs+1)."""
+        gyro = np.asarray(sample.gyro, dtype=float)
+        previous = self._gyro.value
+        omega = self._gyro.update(sample.t, gyro)
+        # backward-Euler s/(τs+1): (ω − ω_f,new)/τ; zero on the first sample
+        omega_dot = np.zeros(3) if previous is None else (gyro - omega) / self._times[0]
+        torque = self._inertia * omega_dot + np.cross(omega, self._inertia * omega)
+        return np.concatenate(([-self._mass * sample.accel[2]], torque))
+
+
 class ModelDetector:
     """Model-based motor FDI of one vehicle (see the module docstring)."""
 
@@ -65,16 +114,25 @@ class ModelDetector:
                  decision: DecisionConfig) -> None:
         self._config = config
         self._rotor = vehicle.rotor
-        self._mass = vehicle.mass_kg
-        self._inertia = np.asarray(vehicle.inertia_kg_m2)
+        inertia = np.asarray(vehicle.inertia_kg_m2)
+        self._slow = _ResidualChain(config.derivative_time_constant_s, config.command_lag_s,
+                                    config.residual_time_constant_s, vehicle.mass_kg, inertia)
+        self._fast = _ResidualChain(config.fast_derivative_time_constant_s,
+                                    config.fast_command_lag_s,
+                                    config.fast_residual_time_constant_s, vehicle.mass_kg,
+                                    inertia)
         self._b = vehicle.effectiveness_matrix()
         self._weights = 1.0 / np.square(config.sigma)
         self._opposite = opposite_motors(self._b, self._weights)
         self.classifier = MotorClassifier(decision, vehicle.servo_map, "model")
+        self._failed_level = decision.failed_max_effectiveness
         self.thrust_scale = 1.0            # k, measured / commanded thrust
         self.residual = np.zeros(4)        # r, [N, N·m, N·m, N·m]
+        self.fast_residual = np.zeros(4)   # r of the complete-loss path, same units
         # (motor, l_j, ρ_j) of a significant residual that a motor fits; k is not learnt then
         self.candidate: tuple[int, float, float] | None = None
+        # (motor, since when, s) the complete-loss path's candidate has held
+        self._fast_since: tuple[int, float] | None = None
         self._thrust = np.zeros(vehicle.n_motors)   # f(PWM) of the latest command, N
         self._pwm: np.ndarray | None = None
         self._airborne_since: float | None = None
@@ -83,13 +141,11 @@ class ModelDetector:
         self._scale = LowPass(config.thrust_scale_time_constant_s)
         # PWM_base (µs): the commands while the residual is not significant
         self._baseline = LowPass(config.baseline_time_constant_s)
-        self._reset_filters()
 
     def _reset_filters(self) -> None:
-        c = self._config
-        self._gyro = LowPass(c.derivative_time_constant_s)
-        self._command = LowPass(c.derivative_time_constant_s + c.command_lag_s)
-        self._residual = LowPass(c.residual_time_constant_s)
+        self._slow.reset()
+        self._fast.reset()
+        self._fast_since = None
 
     def on_pwm(self, sample: MotorPwmSample) -> None:
         """Hold the new command (µs) and its thrust (N) until the next one."""
@@ -112,19 +168,25 @@ class ModelDetector:
         if self._t is not None and not 0.0 < sample.t - self._t <= c.max_gap_s:
             self._reset_filters()
         self._t = sample.t
-        measured = self._measured_wrench(sample)
-        declared = np.asarray(self.classifier.effectiveness)
-        columns = self._b * (declared * self._thrust)          # a_j / k, one per motor
-        command = self._command.update(sample.t, columns.sum(axis=1))
+        b_declared = self._b * np.asarray(self.classifier.effectiveness)
+        measured, lagged = self._slow.update(sample, b_declared, self._thrust)
+        fast_measured, fast_lagged = self._fast.update(sample, b_declared, self._thrust)
+        command = lagged.sum(axis=1)
         airborne = (self._airborne_since is not None
                     and sample.t - self._airborne_since >= c.airborne_settle_s)
         if not airborne:
             self.candidate = None
+            self._fast_since = None
             self._clear_all()
             return None
         k = self.thrust_scale
-        self.residual = self._residual.update(sample.t, k * command - measured)
-        event = self._judge(sample.t, k * columns)
+        self.residual = self._slow.filter(sample.t, k * command - measured)
+        self.fast_residual = self._fast.filter(sample.t,
+                                               k * fast_lagged.sum(axis=1) - fast_measured)
+        # the slow path fits the latest commands' columns (a_j = k·B_j·l̂_j·f_j), the fast
+        # path the lagged ones its residual is made of
+        event = (self._judge_fast(sample.t, k * fast_lagged)
+                 or self._judge(sample.t, k * b_declared * self._thrust))
         if event is not None:
             self._reset_filters()   # the filtered residual was made with the old l̂
             # re-baseline: the mixer's new command pattern for the remaining motors
@@ -142,41 +204,60 @@ class ModelDetector:
         self.thrust_scale = float(np.clip(self._scale.update(t, ratio), low, high))
         self._scale.value = self.thrust_scale
 
-    def _measured_wrench(self, sample: ImuSample) -> np.ndarray:
-        """[−m·a_z, I·ω̇ + ω×(I·ω)] (N, N·m, FRD) with ω̇ the gyro's dirty derivative."""
-        gyro = np.asarray(sample.gyro, dtype=float)
-        tau = self._config.derivative_time_constant_s
-        previous = self._gyro.value
-        omega = self._gyro.update(sample.t, gyro)
-        # backward-Euler s/(τs+1): (ω − ω_f,new)/τ; zero on the first sample
-        omega_dot = np.zeros(3) if previous is None else (gyro - omega) / tau
-        torque = self._inertia * omega_dot + np.cross(omega, self._inertia * omega)
-        return np.concatenate(([-self._mass * sample.accel[2]], torque))
-
     def _significant(self) -> bool:
         """Whether the residual is significant: √(rᵀWr) ≥ ``min_significance``."""
         r = self.residual
         return bool(np.sqrt(r @ (self._weights * r)) >= self._config.min_significance)
 
-    def _judge(self, t: float, columns: np.ndarray) -> MotorFaultEvent | None:
-        c = self._config
-        r, w = self.residual, self._weights
+    def _fit(self, r: np.ndarray, columns: np.ndarray) -> tuple[float, int, float, float]:
+        """Of residual ``r``: its significance √(rᵀWr) (σ units) and the motor ``j`` of best
+        fit ρ_j with δ_j > 0, ρ_j and its estimate l̂_j·(1 − δ_j) (module docstring);
+        j = −1 when no motor has δ_j > 0."""
+        w = self._weights
         energy = float(r @ (w * r))
         projections = (w * r) @ columns                       # a_jᵀWr
         norms = np.einsum("ij,i,ij->j", columns, w, columns)   # a_jᵀWa_j
         usable = (norms > 0.0) & (projections > 0.0)
+        if energy <= 0.0 or not usable.any():
+            return float(np.sqrt(energy)), -1, 0.0, 1.0
+        fit = np.where(usable, projections**2 / np.where(usable, norms, 1.0) / energy, 0.0)
+        j = int(np.argmax(fit))
+        estimate = self.classifier.effectiveness[j] * (1.0 - projections[j] / norms[j])
+        return float(np.sqrt(energy)), j, float(fit[j]), float(estimate)
+
+    def _judge(self, t: float, columns: np.ndarray) -> MotorFaultEvent | None:
+        """The slow path: ``min_significance``, ``min_fit``, the divergence signature, then
+        the classifier's persistence (module docstring)."""
+        c = self._config
+        significance, j, fit, estimate = self._fit(self.residual, columns)
         self.candidate = None
-        if self._significant() and usable.any():
-            fit = np.where(usable, projections**2 / np.where(usable, norms, 1.0) / energy, 0.0)
-            j = int(np.argmax(fit))
-            estimate = self.classifier.effectiveness[j] * (1.0 - projections[j] / norms[j])
-            if fit[j] >= c.min_fit:
-                self.candidate = (j, float(estimate), float(fit[j]))
+        if significance >= c.min_significance and j >= 0:
+            if fit >= c.min_fit:
+                self.candidate = (j, estimate, fit)
             if self.candidate is not None and self._diverges(j):
                 self._clear_all(except_motor=j)
                 return self.classifier.update(t, j, estimate)
         self._clear_all()
         return None
+
+    def _judge_fast(self, t: float, lagged: np.ndarray) -> MotorFaultEvent | None:
+        """The complete-loss path: the fast residual significant (``fast_min_significance``),
+        fitting one motor (``fast_min_fit``) with an estimate at or below the failed level and
+        the divergence signature, continuously for ``fast_persist_s``: that motor failed."""
+        c = self._config
+        significance, j, fit, estimate = self._fit(self.fast_residual, lagged)
+        held = (significance >= c.fast_min_significance and j >= 0 and fit >= c.fast_min_fit
+                and estimate <= self._failed_level and self._diverges(j))
+        if not held:
+            self._fast_since = None
+            return None
+        if self._fast_since is None or self._fast_since[0] != j:
+            self._fast_since = (j, t)
+        if t - self._fast_since[1] < c.fast_persist_s:
+            return None
+        self._fast_since = None
+        self._clear_all(except_motor=j)
+        return self.classifier.declare_failed(t, j, estimate)
 
     def _diverges(self, j: int) -> bool:
         """The command-divergence signature of motor ``j`` on the commands' change since the

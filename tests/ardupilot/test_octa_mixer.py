@@ -261,9 +261,9 @@ def test_two_layer_pair_keeps_flying_on_the_script(scripted, tmp_path: Path) -> 
 
 LAYER = [(3.0, 8), (11.0, 2), (19.0, 4), (27.0, 6)]   # SERVO5, 6, 7, 8: the top layer
 #: horizontal bound while the top layer is lost motor by motor (m). The issue asks 0.15
-#: (ArduPilot alone: 0.33); measured 0.362–0.383 m in 5 runs (README): the peaks follow each
-#: failure (≈ 0.8 s to its detection on the matrix loaded then, and the unwinding of
-#: ArduPilot's rate integrators after the switch) — not met, so the test holds 0.5 m
+#: (ArduPilot alone: 0.33); measured 0.362–0.383 m in 5 runs with the ≈ 0.8 s detection,
+#: 0.218 m (RMS 0.074) with issue 15's complete-loss detection (0.20–0.26 s; 1 unstarved run,
+#: a second, starved, 0.221 m) — still not met, so the test holds 0.5 m
 LAYER_LIMIT_M = 0.5
 
 
@@ -362,12 +362,14 @@ def _yaw_free_flight(copter: ArduCopter, sim: SimParams, tmp_path: Path, name: s
 @pytest.mark.slow     # CI's tier runs without it: in 3 of 4 CI rehearsals an octa-quad flight
 # froze arducopter for 1-5 wall s beside the main suite (cause not found; tests/ardupilot/README.md)
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (2 flights, not starved): the yaw-free entry is loaded ≈ 0.85 s after the third "
-    "failure (detection 0.755 s), when the octa-quad has already tipped over on {1, 4}'s entry "
-    "(whose unique hover runs motor 5 at 2·F_hover): 134.7-135.2° and ground at 7.0-7.2 m/s "
-    "1.1 s after the failure; the entry loaded with the failure lands level (the next test; "
-    "probe: 0.3 s late lands at 0.5 m/s tilting 52°, 0.45 s late 95°) — README 'Octorotor "
-    "FTC on ArduPilot'"))
+    "measured (3 flights, not starved: set-point gap 0.067-0.102 s) with issue 15's "
+    "complete-loss detection (the third failure named 0.136-0.164 s after its echo, "
+    "FTC_MIX_LD echoed 0.236-0.540 s): every criterion but the last holds — the three "
+    "entries loaded, one fallback naming [1, 4, 5] and the yaw-free entry, tilt 22.3-39.4° "
+    "(≤ 45°), touchdown 0.497-0.499 m/s (≤ 1.0), spinning at 191.5 °/s — but the outcome is "
+    "'fallback', not 'landed': the motor response's LAND is the core's FALLBACK phase "
+    "(companion/app/session.py outcome()), so this criterion cannot hold as written — "
+    "README 'Octorotor FTC on ArduPilot'"))
 def test_a_yaw_free_combination_lands_level(scripted, tmp_path: Path) -> None:
     """Motors 1, 4, then 5 (SERVO1, 7, 3), 6 s apart from 3 s into a 4 m hover: {1} and {1, 4}
     are feasible entries, 1&4&5 has none (no hover with yaw control) but a yaw-free one

@@ -224,6 +224,7 @@ def test_current_model_matches_the_simulated_escs() -> None:
     ("partial_max_effectiveness = 0.75", "partial_max_effectiveness = 0.1",
      "decision.partial_max_effectiveness"),
     ("min_fit = 0.8", "min_fit = 1.5", "model.min_fit"),
+    ("fast_persist_s = 0.06", "fast_persist_s = -0.1", "model.fast_persist_s"),
     ('action = "land"', 'action = "land"\nmode = "RTL"', "response.mode"),
     ('action = "land"', 'action = "mode"', "response.mode"),
     ('action = "land"', 'action = "hover"', "response.action"),

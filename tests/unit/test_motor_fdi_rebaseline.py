@@ -18,13 +18,14 @@ CONFIG = load_named_motor_fdi_config()
 INERTIA = np.asarray(X8.inertia_kg_m2)
 
 
-def mixer_hover(*dead: int) -> tuple[tuple[float, ...], np.ndarray]:
-    """Commands (µs) of a hover with motors ``dead`` (1-based) failed under a mixer that knows
+def mixer_hover(*dead: int, remaining: float = 0.0) -> tuple[tuple[float, ...], np.ndarray]:
+    """Commands (µs) of a hover with motors ``dead`` (1-based) failed — left with ``remaining``
+    of their thrust (effectiveness l, 0: dead) — under a mixer that knows
     nothing of the failure (ArduPilot's OCTAQUAD: f = B⁺·u, the minimum-norm mix of a wrench u,
     B the effectiveness matrix), u raised by the autopilot's integrators until the working
     motors hold the weight with zero torque; and the thrust (N) each motor really gives."""
     working = np.ones(8)
-    working[[m - 1 for m in dead]] = 0.0
+    working[[m - 1 for m in dead]] = remaining
     mix = np.linalg.pinv(B)
     u = np.linalg.solve(B @ np.diag(working) @ mix, [X8.weight_n, 0.0, 0.0, 0.0])
     commands = mix @ u
@@ -32,11 +33,11 @@ def mixer_hover(*dead: int) -> tuple[tuple[float, ...], np.ndarray]:
     return tuple(X8.rotor.pwm_for_thrust(f) for f in commands), working * commands
 
 
-def fly(phases, seed: int = 0) -> MotorFdi:
+def fly(phases, seed: int = 0, config=CONFIG) -> MotorFdi:
     """``phases``: (duration s, commands µs, true thrust per motor N). The vehicle's rates follow
     I·ω̇ = τ − ω×(I·ω) with τ the true thrusts' torque (Euler at 50 Hz); IMU noise 0.05 m/s²
-    and 0.02 rad/s."""
-    fdi = MotorFdi(X8, CONFIG)
+    and 0.02 rad/s; ``config``: the motor FDI's."""
+    fdi = MotorFdi(X8, config)
     rng = np.random.default_rng(seed)
     omega = np.zeros(3)
     t = 0.0
