@@ -224,7 +224,8 @@ def _measured(flight: dict, failures: list[tuple[float, int]]) -> dict:
             "rms_m": round(math.sqrt(sum(e * e for e in errors) / len(errors)), 3),
             "min_alt_m": round(min(flight["altitude"]), 2),
             "dm_resets": sum(e["kind"] == "dm_reset" for e in events),
-            "outcome": flight["summary"]["outcome"], "hits": hits,
+            "outcome": flight["summary"]["outcome"], "landed": flight["summary"]["landed"],
+            "hits": hits,
             "mission_end_t": round(flight["mission_end_t"], 2),
             "wall_s": round(flight["wall_s"], 1),
             "mix_texts": [x for _, x in flight["texts"] if x.startswith("FTC mix")],
@@ -361,15 +362,6 @@ def _yaw_free_flight(copter: ArduCopter, sim: SimParams, tmp_path: Path, name: s
 
 @pytest.mark.slow     # CI's tier runs without it: in 3 of 4 CI rehearsals an octa-quad flight
 # froze arducopter for 1-5 wall s beside the main suite (cause not found; tests/ardupilot/README.md)
-@pytest.mark.xfail(strict=True, reason=(
-    "measured (3 flights, not starved: set-point gap 0.067-0.102 s) with issue 15's "
-    "complete-loss detection (the third failure named 0.136-0.164 s after its echo, "
-    "FTC_MIX_LD echoed 0.236-0.540 s): every criterion but the last holds — the three "
-    "entries loaded, one fallback naming [1, 4, 5] and the yaw-free entry, tilt 22.3-39.4° "
-    "(≤ 45°), touchdown 0.497-0.499 m/s (≤ 1.0), spinning at 191.5 °/s — but the outcome is "
-    "'fallback', not 'landed': the motor response's LAND is the core's FALLBACK phase "
-    "(companion/app/session.py outcome()), so this criterion cannot hold as written — "
-    "README 'Octorotor FTC on ArduPilot'"))
 def test_a_yaw_free_combination_lands_level(scripted, tmp_path: Path) -> None:
     """Motors 1, 4, then 5 (SERVO1, 7, 3), 6 s apart from 3 s into a 4 m hover: {1} and {1, 4}
     are feasible entries, 1&4&5 has none (no hover with yaw control) but a yaw-free one
@@ -380,8 +372,12 @@ def test_a_yaw_free_combination_lands_level(scripted, tmp_path: Path) -> None:
     the infeasible combination and the yaw-free entry ("yaw given up"); SIMSTATE's |roll|,
     |pitch| ≤ TILT_LIMIT_DEG from the third failure to the touchdown; no ground contact before
     the third failure; the touchdown (SITL's "SIM Hit ground") at ≤ TOUCHDOWN_LIMIT_M_S;
-    landed and disarmed (outcome ``landed``). Measured and printed: yaw rate reached,
-    horizontal max / RMS, detection latencies, the set-point gap."""
+    landed and disarmed: the summary's ``landed`` (disarmed at the end; a hard contact would
+    have been force-disarmed, and the touchdown bound rules that out) with the run ended by
+    the motor response's LAND (outcome ``fallback``: that LAND is the core's FALLBACK phase —
+    the criterion was first written as outcome ``landed``, the word of a mission that ends in
+    its own LAND). Measured and printed: yaw rate reached, horizontal max / RMS, detection
+    latencies, the set-point gap."""
     copter, sim = scripted
     numbers = _yaw_free_flight(copter, sim, tmp_path, "octa_mixer_yaw_free")
     assert [x for x in numbers["mix_texts"] if " loaded" in x and "nominal" not in x] == [
@@ -398,7 +394,7 @@ def test_a_yaw_free_combination_lands_level(scripted, tmp_path: Path) -> None:
     assert not [h for h in numbers["hits"] if h[0] < numbers["third_echo_t"]], numbers
     assert numbers["touchdown_m_s"] is not None, numbers
     assert numbers["touchdown_m_s"] <= TOUCHDOWN_LIMIT_M_S, numbers
-    assert numbers["outcome"] == "landed", numbers
+    assert numbers["landed"] is True and numbers["outcome"] == "fallback", numbers
 
 
 @pytest.mark.slow     # CI's tier runs without it (the octa-quad flights, above)

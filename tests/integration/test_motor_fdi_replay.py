@@ -50,9 +50,10 @@ def test_octaquad_servo5_failure_is_isolated_by_the_model_detector() -> None:
     assert [(e.motor, e.servo, e.kind, e.detector) for e in fdi.events] == [
         (8, 5, "failed", "model")]
     delay = fdi.events[0].t + offset - failure_time(source)
-    # Measured 0.78 s after the PARAM_VALUE echo (61.99 s log time): the residual fits motor
-    # 8 (ρ > 0.99) from 0.08 s on; its estimate falls below 0.2 as ArduPilot's integrators
-    # raise SERVO5, then 0.2 s of persistence.
+    # Measured 0.27 s after the PARAM_VALUE echo (61.99 s log time) by the complete-loss path
+    # (configs/fdi/motor.toml fast_*; 0.78 s by the slow path alone: the residual fits motor
+    # 8, ρ > 0.99, from 0.08 s on, its estimate falls below 0.2 as ArduPilot's integrators
+    # raise SERVO5, then 0.2 s of persistence); tests/unit/test_motor_fdi_fast.py holds 0.35 s.
     assert 0.0 < delay < 1.2, delay
     assert not any(fdi.current.live)      # the constant 0.8 A never tracked a command
     # the companion's X8 model makes 1/1.25 of ArduPilot's octa-quad thrust per command
@@ -72,7 +73,8 @@ def test_ftc_replay_writes_the_motor_failure_event(tmp_path) -> None:
         ("motor8", 5, "failed", "motor", "model")]
     lines = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
     assert lines == result.summary["events"]
-    # on the log's clock: 0.78 s after the SIM_ENGINE_FAIL echo at 61.989 s (measured 0.783 s)
+    # on the log's clock: 0.27 s after the SIM_ENGINE_FAIL echo at 61.989 s (measured 0.267 s;
+    # 0.783 s before the complete-loss path)
     latency = motor[0]["t"] - 61.989
     assert 0.0 < latency < 1.2
     # a motor_failure counts as a detection: the latency metric is at most the motor's

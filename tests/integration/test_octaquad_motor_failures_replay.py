@@ -58,7 +58,8 @@ def test_no_dm_reset_once_the_failed_motor_is_identified(tmp_path: Path, log: Pa
                                                          motors: int) -> None:
     """``ftc replay``: after each ``motor_failure`` event, no ``dm_reset`` until the next
     failure's echo (the DM may disagree between a failure and its identification: measured 2
-    resets each, 0.4–0.8 s after the echo); every motor named, none wrongly, no false alarm.
+    resets each, 0.4–0.8 s after the echo, with the 0.8 s detection; none since the
+    complete-loss path names the motor in 0.18–0.27 s); every motor named, none wrongly, no false alarm.
     A DM blind to the effectiveness (as before): 110 resets in all, 108 after the
     identification, in the single log; 64, 56 after, in the layer log."""
     summary = replay(log, tmp_path, "modulo_x8").summary
