@@ -113,7 +113,7 @@ def _version() -> str:
 def _replay(args: argparse.Namespace) -> int:
     from companion.app.replay import replay
 
-    result = replay(args.log, args.out, args.vehicle)
+    result = replay(args.log, args.out, args.vehicle, _link_filters(args))
     metrics = result.summary["metrics"]
     print(f"ftc replay: {len(result.summary['events'])} events, false alarms "
           f"{metrics['false_alarms']}, wrong identifications {metrics['wrong_identifications']}, "
@@ -229,7 +229,7 @@ def _run(args: argparse.Namespace) -> int:
                           allow_vehicle_faults=args.allow_vehicle_faults,
                           max_duration_s=args.max_duration, clock=args.clock,
                           status=lambda line: print(f"ftc run: {line}", flush=True),
-                          link_filters=None if args.link_filters == "none" else args.link_filters)
+                          link_filters=_link_filters(args))
     except (PermissionError, FaultError, ValueError) as exc:
         print(f"ftc run: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -292,7 +292,8 @@ def _console(args: argparse.Namespace) -> int:
     try:
         summary = run_console(args.connect, args.out, vehicle_name=args.vehicle,
                               allow_vehicle_faults=args.allow_vehicle_faults,
-                              commands=args.commands, history_file=args.history, ready=ready)
+                              commands=args.commands, history_file=args.history, ready=ready,
+                              link_filters=_link_filters(args))
     except ValueError as exc:
         print(f"ftc console: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -431,6 +432,21 @@ def _campaign(args: argparse.Namespace) -> int:
     return EXIT_CHECKS_FAILED if stats["runs_failed"] else EXIT_OK
 
 
+def _add_link_filters(parser: argparse.ArgumentParser, default: str) -> None:
+    """``--link-filters``: what the link's (or log's) GPS time stamps mean."""
+    parser.add_argument("--link-filters", choices=(*LINK_FILTERS, "none"), default=default,
+                        help="what the GPS time stamps mean (configs/filters/NAME.toml): "
+                             "ardupilot (ArduPilot stamps a fix on reception, its receiver's "
+                             "lag after the measurement — set the aircraft's lag in the file), "
+                             "or none (stamped at the measurement: ftc sitl, our simulator's "
+                             f"logs); default {default}")
+
+
+def _link_filters(args: argparse.Namespace) -> str | None:
+    """The ``--link-filters`` name, None for ``none``."""
+    return None if args.link_filters == "none" else args.link_filters
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="ftc",
@@ -479,6 +495,7 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument("--vehicle", default="tarot650", choices=VEHICLES,
                         help="vehicle model of the dynamic-model branch and motor order "
                              "(default tarot650; modulo_x8 for OctaQuad logs)")
+    _add_link_filters(replay, "none")
     replay.set_defaults(handler=_replay)
 
     scenario = commands.add_parser(
@@ -522,11 +539,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--clock", choices=("autopilot", "wall"), default="autopilot",
                      help="the run's clock: the autopilot's time (default; right with ArduPilot "
                           "SITL's --speedup N), or the wall clock")
-    run.add_argument("--link-filters", choices=(*LINK_FILTERS, "none"), default="ardupilot",
-                     help="what the link's GPS time stamps mean (configs/filters/NAME.toml): "
-                          "ardupilot (default: ArduPilot stamps a fix on reception, its "
-                          "receiver's lag after the measurement — set the aircraft's lag in the "
-                          "file), or none for a link stamped at the measurement (ftc sitl)")
+    _add_link_filters(run, "ardupilot")
     run.set_defaults(handler=_run)
 
     script = commands.add_parser(
@@ -609,6 +622,7 @@ def build_parser() -> argparse.ArgumentParser:
                          help="readline history file (default ~/.ftc_console_history)")
     console.add_argument("--out", type=_out_dir, default=Path("runs/console"), metavar="DIR",
                          help="run directory to write (default runs/console)")
+    _add_link_filters(console, "ardupilot")
     console.set_defaults(handler=_console)
 
     demo = commands.add_parser(

@@ -125,12 +125,13 @@ class ConsoleSession:
     ``notify`` gets what happens without being asked (faults ended by their duration)."""
 
     def __init__(self, link: ArduPilotLink, vehicle: VehicleParams, run: RunDirectory, *,
-                 allow_vehicle_faults: bool = False, notify: Reply = lambda text: None) -> None:
+                 allow_vehicle_faults: bool = False, notify: Reply = lambda text: None,
+                 link_filters: str | None = None) -> None:
         self.link = link
         self.run = run
         scenario = console_scenario(vehicle.name)
-        self.core = Companion(vehicle, scenario, CompanionConfigs.for_scenario(scenario),
-                              monitor=True)
+        self.core = Companion(vehicle, scenario,
+                              CompanionConfigs.for_scenario(scenario, link_filters), monitor=True)
         self.session = FlightSession(link, self.core, run)
         self.executor = Executor(vehicle, allow_vehicle_faults)
         self.probe = VehicleProbe()
@@ -335,12 +336,14 @@ def run_console(url: str, out_dir: str | Path, *, vehicle_name: str = "tarot650"
                 allow_vehicle_faults: bool = False, commands: str | None = None,
                 history_file: Path | None = None, console: Console | None = None,
                 refresh_hz: float = 4.0, period_s: float = 0.0025,
-                ready: Callable[[tuple[str, int] | None], None] | None = None) -> dict:
+                ready: Callable[[tuple[str, int] | None], None] | None = None,
+                link_filters: str | None = None) -> dict:
     """The console against ``url`` until ``quit``, end of stdin or Ctrl-C (module docstring);
     ``commands``: ``tcp:127.0.0.1:PORT`` instead of stdin (ValueError, before connecting,
     for anything but a loopback address); ``history_file``: readline's (default
     :data:`DEFAULT_HISTORY`); ``ready`` is called with the command socket's
-    address (None for stdin) once commands are taken. Returns summary.json."""
+    address (None for stdin) once commands are taken; ``link_filters``: what the link's sensor
+    stamps mean (:meth:`CompanionConfigs.for_scenario`). Returns summary.json."""
     address = None if commands is None else loopback_endpoint(commands)
     vehicle = load_named_vehicle(vehicle_name)
     console = console or Console()
@@ -349,6 +352,7 @@ def run_console(url: str, out_dir: str | Path, *, vehicle_name: str = "tarot650"
     link.request_streams(streams_for(vehicle.n_motors))
     tty = address is None and sys.stdin.isatty() and console.is_terminal
     session = ConsoleSession(link, vehicle, run, allow_vehicle_faults=allow_vehicle_faults,
+                             link_filters=link_filters,
                              notify=console.print)
     source: StdinCommands | SocketCommands = (
         StdinCommands(session.submit, console.print, history_file or DEFAULT_HISTORY, tty)

@@ -92,7 +92,8 @@ from companion.control.reference import Reference
 
 from companion.estimation.branch_filter import BranchFilter
 from companion.estimation.branches import FILTERS
-from companion.estimation.filter_config import FilterConfig, load_named_filter_config
+from companion.estimation.filter_config import (FilterConfig, load_named_filter_config,
+                                                load_named_link_filter_config)
 from companion.estimation.motor_fdi_config import MotorFdiConfig, load_named_motor_fdi_config
 from companion.estimation.perception import Perception, PerceptionOutput
 from companion.estimation.perception_config import (PerceptionConfig,
@@ -174,12 +175,15 @@ class CompanionConfigs:
     recovery: AutopilotRecoveryConfig  # configs/recovery/default.toml: actions on ArduPilot
 
     @classmethod
-    def for_scenario(cls, scenario: Scenario) -> CompanionConfigs:
-        """The scenario's perception configuration, the default filters, motor FDI and
-        recovery actions on the autopilot."""
-        return cls(load_named_perception_config(scenario.perception),
-                   load_named_filter_config(), load_named_motor_fdi_config(),
-                   load_named_recovery_config())
+    def for_scenario(cls, scenario: Scenario, link_filters: str | None = None
+                     ) -> CompanionConfigs:
+        """The scenario's perception configuration, the default filters (with
+        ``configs/filters/LINK_FILTERS.toml`` over them when given: what the link's sensor
+        stamps mean, e.g. ``"ardupilot"``), motor FDI and recovery actions on the autopilot."""
+        filters = (load_named_filter_config() if link_filters is None
+                   else load_named_link_filter_config(link_filters))
+        return cls(load_named_perception_config(scenario.perception), filters,
+                   load_named_motor_fdi_config(), load_named_recovery_config())
 
 
 @dataclass

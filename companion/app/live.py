@@ -20,7 +20,6 @@ error (the command line names no reachable vehicle), with no directory left behi
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -31,7 +30,6 @@ from companion.app.position_pilot import build_pilot
 from companion.app.run_dir import RunDirectory
 from companion.app.scenario import Scenario
 from companion.app.session import FlightSession, LoopParts, RunResult, fly, simstate_truth
-from companion.estimation.filter_config import load_named_link_filter_config
 from companion.faults.sim_params import VehicleFaultInjector, check_supported
 from companion.link import ArduPilotLink, load_freshness, open_transport, signing_timestamp
 from companion.link.clock import AutopilotClock, WallClock
@@ -113,10 +111,7 @@ def run_live(url: str, scenario: Scenario, out_dir: str | Path, *,
                                   "--allow-vehicle-faults against ArduPilot SITL or ftc sitl")
         check_supported(scenario.vehicle_faults, vehicle.servo_map)
     freshness = load_freshness()
-    configs = CompanionConfigs.for_scenario(scenario)
-    if link_filters is not None:
-        configs = dataclasses.replace(configs,
-                                      filters=load_named_link_filter_config(link_filters))
+    configs = CompanionConfigs.for_scenario(scenario, link_filters)
     controller = build_pilot(vehicle, scenario.controller)
     transport = open_transport(url)
     run = RunDirectory(out_dir, epoch_unix_s=time.time())

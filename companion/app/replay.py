@@ -45,7 +45,8 @@ import numpy as np
 from pymavlink import mavutil
 
 
-from companion.estimation.filter_config import load_named_filter_config
+from companion.estimation.filter_config import (FilterConfig, load_named_filter_config,
+                                                load_named_link_filter_config)
 from companion.estimation.motor_fdi import MotorFdi
 from companion.estimation.motor_fdi_config import load_named_motor_fdi_config
 from companion.estimation.perception import Perception
@@ -158,11 +159,16 @@ def check_log(log: Path, vehicle_name: str, vehicle: VehicleParams) -> None:
                        f"--vehicle {vehicle_name} has {vehicle.n_motors} motors")
 
 
-def replay(log: Path, out_dir: Path, vehicle_name: str) -> ReplayResult:
-    """Run the pipeline over ``log``; write ``out_dir``; return the summary. Raises
+def replay(log: Path, out_dir: Path, vehicle_name: str,
+           link_filters: str | None = None) -> ReplayResult:
+    """Run the pipeline over ``log``; write ``out_dir``; return the summary. ``link_filters``:
+    what the log's sensor stamps mean (``configs/filters/NAME.toml``, e.g. ``"ardupilot"`` for
+    ArduPilot's; None: stamped at the measurement, as our simulator's). Raises
     FileNotFoundError for a missing log and :class:`LogError` for one that cannot be
     replayed as ``vehicle_name``'s, before writing anything."""
     vehicle = load_named_vehicle(vehicle_name)
+    filters = (load_named_filter_config() if link_filters is None
+               else load_named_link_filter_config(link_filters))
     check_log(log, vehicle_name, vehicle)
     source = TlogReplay(log)
     link = ArduPilotLink(source, servo_map=vehicle.servo_map)
@@ -193,7 +199,7 @@ def replay(log: Path, out_dir: Path, vehicle_name: str) -> ReplayResult:
             first_mag = first_mag or next((s for s in samples if isinstance(s, MagSample)
                                            and s.instance == 0), None)
             if perception is None:
-                perception = _start(vehicle, link, samples, source, first_mag)
+                perception = _start(vehicle, filters, link, samples, source, first_mag)
                 if perception is None:
                     continue
                 offset = t - autopilot_t
@@ -217,7 +223,7 @@ def _on_log_clock(event: Event, offset: float) -> Event:
     return replace(event, t=round(event.t + offset, 4))
 
 
-def _start(vehicle, link: ArduPilotLink, samples, source: TlogReplay,
+def _start(vehicle, filters: FilterConfig, link: ArduPilotLink, samples, source: TlogReplay,
            mag: MagSample | None) -> Perception | None:
     origin = link.origin
     gps = next((s for s in samples if isinstance(s, GpsSample) and s.instance == 0), None)
@@ -226,7 +232,7 @@ def _start(vehicle, link: ArduPilotLink, samples, source: TlogReplay,
     truth = source.truth[-1] if source.truth else None
     n, e, d = origin.to_ned(gps.lat_deg, gps.lon_deg, gps.alt_m)
     yaw = truth.yaw if truth is not None else 0.0
-    return Perception(vehicle, load_named_perception_config(), load_named_filter_config(), origin,
+    return Perception(vehicle, load_named_perception_config(), filters, origin,
                       _declination(truth, mag), pose=(n, e, d, 0.0, 0.0, yaw))
 
 

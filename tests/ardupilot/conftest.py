@@ -55,6 +55,10 @@ HAVE_BINARY = bool(BINARY) and Path(BINARY).is_file() and os.access(BINARY, os.X
 SHARED = Path(BINARY).resolve().parent.parent if HAVE_BINARY else None
 HERE = Path(__file__).resolve().parent
 
+#: what ArduPilot's sensor stamps mean, for every live run of the tier (configs/filters/
+#: ardupilot.toml: GPS fixes stamped on reception, SIM_GPSn_LAG_MS = 0.1 s after the
+#: measurement): what `ftc run` and `ftc console` fly with by default
+LINK_FILTERS = "ardupilot"
 _instance_counter = itertools.count()
 #: where each arducopter runs (its eeprom.bin, logs/, terrain/): memory (tmpfs) where the
 #: machine has it. On the disk, beside the main suite's writes, arducopter froze for 1–4 wall

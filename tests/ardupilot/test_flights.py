@@ -26,7 +26,7 @@ from companion.app.scenario import load_scenario
 from companion.app.summary import DETECTIONS
 from companion.model.params import load_named_vehicle
 
-from .conftest import Mission, SimParams, set_mode
+from .conftest import LINK_FILTERS, Mission, SimParams, set_mode
 
 SCENARIOS = Path(__file__).resolve().parent / "scenarios"
 #: metres → degrees of latitude (SIM_GPS1_GLTCH_X is in degrees), WGS-84 mean
@@ -46,7 +46,8 @@ def _scenario(name: str, **expect):
 def _fly(url: str, scenario, out: Path, mission: Mission, max_duration_s: float = 150.0):
     """run_live on the autopilot's clock; (result, wall seconds)."""
     began = time.monotonic()
-    result = run_live(url, scenario, out, status=mission.status, max_duration_s=max_duration_s)
+    result = run_live(url, scenario, out, status=mission.status, max_duration_s=max_duration_s,
+                      link_filters=LINK_FILTERS)
     return result, time.monotonic() - began
 
 

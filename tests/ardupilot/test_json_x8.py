@@ -38,7 +38,7 @@ from companion.faults.vocabulary import motor_index
 from companion.model.params import load_named_vehicle
 from sitl.json_backend import motor_parm
 
-from .conftest import HERE, SHARED, SPEEDUP, ArduCopter, Mission, SimParams
+from .conftest import HERE, LINK_FILTERS, SHARED, SPEEDUP, ArduCopter, Mission, SimParams
 from .test_recovery import _tracking
 
 SCENARIOS = HERE / "scenarios"
@@ -139,7 +139,8 @@ def _fly(rig: JsonX8, name: str, out: Path):
         scenario.checks, max_wrong_identifications=10_000))   # judged here, against `faults`
     clock = Mission(rig.sim)
     began = time.monotonic()
-    result = run_live(rig.copter.url, flown, out, status=clock.status, max_duration_s=150.0)
+    result = run_live(rig.copter.url, flown, out, status=clock.status, max_duration_s=150.0,
+                      link_filters=LINK_FILTERS)
     wall = time.monotonic() - began
     origin = rig.origin_s()
     assert origin is not None, rig.backend_log.read_text()

@@ -18,7 +18,7 @@ import pytest
 from companion.app.live import run_live
 from companion.app.scenario import load_scenario
 
-from .conftest import OCTA_SPEEDUP, ArduCopter, SimParams, _on_the_ground
+from .conftest import LINK_FILTERS, OCTA_SPEEDUP, ArduCopter, SimParams, _on_the_ground
 
 #: hover at 2 m; motors 8 (SERVO5) and 2 (SERVO6) fail 8 s apart; LAND at 16 s
 SCENARIO = """
@@ -59,7 +59,8 @@ def test_two_failures_named_and_the_dm_follows(octa_quad, tmp_path: Path) -> Non
     copter, _ = octa_quad
     (tmp_path / "x8.toml").write_text(SCENARIO)
     result = run_live(copter.url, load_scenario(tmp_path / "x8.toml"), tmp_path / "run",
-                      allow_vehicle_faults=True, max_duration_s=120.0)
+                      allow_vehicle_faults=True, max_duration_s=120.0,
+                      link_filters=LINK_FILTERS)
     summary = result.summary
     events = summary["events"]
     starts = [summary["mission_start_s"] + s for s in FAULT_STARTS_S]

@@ -28,7 +28,7 @@ from companion.faults import Fault
 from tests.integration.conftest import kill_group
 from tests.integration.test_conformance import Shell
 
-from .conftest import Mission
+from .conftest import LINK_FILTERS, Mission
 from .test_flights import _glitch_params, _report, _scenario
 
 GLITCH_AT_S, GLITCH_FOR_S = 4.0, 8.0
@@ -46,9 +46,6 @@ STARVED_GLITCH_LIMIT_M = 1.0
 #: ... over the whole mission, ``obs_sta`` in wind: issue 14's 0.5 m (0.14–0.17 m measured in
 #: seven flights with the GNSS fixes fused at their measurement time, 0.39–0.48 m before)
 OBS_STA_LIMIT_M = 0.5
-#: what ArduPilot's sensor stamps mean (configs/filters/ardupilot.toml: its GPS fixes are
-#: stamped on reception, SIM_GPSn_LAG_MS = 0.1 s after the measurement), for every flight here
-LINK_FILTERS = "ardupilot"
 #: the companion's set-points are due every 0.04 s of autopilot time: a wall-clock gap between
 #: two beyond this (s) means it was starved of CPU (reported with every tracking number)
 STARVED_S = 0.15

@@ -22,7 +22,7 @@ from companion.app.live import run_live
 from companion.app.scenario import load_scenario
 from companion.control.trajectory import Hold
 
-from .conftest import WIND_NO_LIMIT, Mission, param_schedule
+from .conftest import LINK_FILTERS, WIND_NO_LIMIT, Mission, param_schedule
 
 SCENARIOS = Path(__file__).resolve().parent / "scenarios"
 #: SIM_WIND_DIR of every wind flight, degrees: from the east (it pushes the vehicle west, −y)
@@ -112,7 +112,8 @@ def test_gust_step_from_the_east_acts_at_once_and_the_observer_follows(wind_quad
     param_schedule(clock, "mission", [(3.0, "SIM_WIND_SPD", 3.0)])
     wall = time.monotonic()
     result = run_live(copter.url, scenario_for("hover", "ardupilot_ff", duration_s=9.0),
-                      tmp_path / "run", status=clock.status, max_duration_s=120)
+                      tmp_path / "run", status=clock.status, max_duration_s=120,
+                      link_filters=LINK_FILTERS)
     wall = time.monotonic() - wall
     with sim._lock:
         echo = [t for t, v in sim.echoes.get("SIM_WIND_SPD", []) if v == 3.0 and t >= began]

@@ -57,3 +57,20 @@ def test_gps1_glitch_is_identified_as_gps1_hardware_on_b1(summaries) -> None:
     # receiver, and said "GPS Glitch or Compass error" after 1.37 s.
     assert summary["metrics"]["identification_latency_s"] < 0.5
     assert summary["metrics"]["voter_error_max_m"] < 0.5     # the jump never reached the vote
+
+
+def test_told_ardupilots_receiver_lag_the_vote_is_closer_to_the_truth(tmp_path) -> None:
+    """``ftc replay --link-filters ardupilot`` on the real-ArduPilot U-path log (GPS fixes
+    stamped on reception, SIM_GPS1_LAG_MS 0.1 s after the measurement): the voted position's
+    RMS error against SIMSTATE is at least 15 % below the replay that takes the stamps as the
+    measurement times (measured 0.024 against 0.031 m), and neither raises an event."""
+    rms = {}
+    for link in ("none", "ardupilot"):
+        out = tmp_path / link
+        assert main(["replay", str(FIXTURES / "ardupilot_quad_dual_sensors_upath.tlog"),
+                     "--vehicle", "ardupilot_sitl_quad", "--out", str(out),
+                     "--link-filters", link]) == 0
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["events"] == []
+        rms[link] = summary["metrics"]["voter_error_rms_m"]
+    assert rms["ardupilot"] <= 0.85 * rms["none"], rms
