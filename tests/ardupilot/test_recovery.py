@@ -46,7 +46,7 @@ STARVED_GLITCH_LIMIT_M = 1.0
 #: ... over the whole mission, ``obs_sta`` in wind: issue 14's 0.5 m (0.14–0.17 m measured in
 #: seven flights with the GNSS fixes fused at their measurement time, 0.39–0.48 m before)
 OBS_STA_LIMIT_M = 0.5
-#: the companion's set-points are due every 0.04 s of autopilot time: a wall-clock gap between
+#: the companion's set-points are due every 0.04 s of autopilot time: a gap between
 #: two beyond this (s) means it was starved of CPU (reported with every tracking number)
 STARVED_S = 0.15
 #: ... in the frozen-gyro flight (0.09–0.10 m measured)
@@ -64,9 +64,9 @@ def _tracking(run: Path) -> list[tuple[float, float]]:
 
 
 def _setpoint_gap(run: Path) -> float:
-    """The longest wall-clock gap (s) between two consecutive set-points the companion sent
-    (flight.tlog: SET_POSITION_TARGET_LOCAL_NED / SET_ATTITUDE_TARGET; it sends them from the
-    end of the climb to the landing): beyond :data:`STARVED_S` its process was starved, and a
+    """The longest gap (s) between two consecutive set-points the companion sent, on the run
+    clock — the autopilot's time, which stamps flight.tlog live (SET_POSITION_TARGET_LOCAL_NED
+    / SET_ATTITUDE_TARGET; it sends them from the end of the climb to the landing): beyond :data:`STARVED_S` its process was starved, and a
     tracking error then says more about the machine than about the recovery."""
     log = mavutil.mavlink_connection(str(run / "flight.tlog"))
     stamps = []
