@@ -29,8 +29,9 @@ Models:
   its norm is within ``accel_tilt_gate_m_s2`` of g): ``f ≈ R̂ᵀ·(0, 0, −g) + R̂ᵀ[(0, 0, −g)]×·δθ``;
 * compass heading: the body field rotated to NED by R̂ must point at the declination;
   the yaw error is δθ_z (a rotation about NED z changes only the yaw);
-* GNSS: NED position (``pymap3d.geodetic2ned`` about the origin) and NED velocity when
-  finite, both taken at the fix's measurement time ``t_m = stamp − gps_receiver_lag_s`` and
+* GNSS: NED position (``pymap3d.geodetic2ned`` about the origin) and the horizontal NED
+  velocity when finite (the down component of a GPS_RAW_INT's velocity is the link's 0.0, not
+  a measurement: fused, it held the vertical velocity toward 0 in every climb), both taken at the fix's measurement time ``t_m = stamp − gps_receiver_lag_s`` and
   moved forward to the filter's time by the IMU-propagated motion since ``t_m``
   (:meth:`BranchFilter.motion_since`: the sums of the prediction's position and velocity
   increments, not of the corrections in between). A fix's velocity fused as the velocity of
@@ -225,8 +226,11 @@ class BranchFilter:
                                + [pn.accel_noise_m_s2_rthz ** 2 + pn.velocity_walk_m_s_rts ** 2] * 3
                                + [pn.gyro_noise_rad_s_rthz ** 2] * 3
                                + [pn.gyro_bias_walk_rad_s2_rthz ** 2] * 3)
+        # NED position and the *horizontal* velocity: GPS_RAW_INT / GPS2_RAW carry ground speed
+        # and course only, the link's down velocity is a placeholder 0.0 (companion/link/
+        # decode.py), never a measurement
         self._r_gps = np.diag(np.square(m.gps_position_m + m.gps_velocity_m_s))
-        self._h_gps = np.eye(6, STATE_SIZE)
+        self._h_gps = np.eye(5, STATE_SIZE)
         self._r_lidar = np.array([[m.lidar_m ** 2]])
         self._h_lidar = np.eye(1, STATE_SIZE, 2)
         self._r_mag = np.array([[m.mag_heading_rad ** 2]])
@@ -457,7 +461,8 @@ class BranchFilter:
         north, east, down = self.origin.to_ned(sample.lat_deg, sample.lon_deg, sample.alt_m)
         position = np.array([north, east, down]) + moved[:3]
         if _finite(sample.vel_ned):
-            z = np.concatenate([position, np.asarray(sample.vel_ned, dtype=float) + moved[3:]])
+            z = np.concatenate([position,
+                                np.asarray(sample.vel_ned[:2], dtype=float) + moved[3:5]])
             h, r = self._h_gps, self._r_gps
         else:
             z, h, r = position, self._h_gps[:3], self._r_gps[:3, :3]
@@ -529,11 +534,14 @@ class BranchFilter:
             ekf.x, ekf.P = x_before, p_before
             self._rejected["update"] += 1
             return False
-        if not (np.isfinite(ekf.x).all() and np.isfinite(ekf.P).all()):
+        dx, dy, dz = ekf.x[ATTITUDE_ERROR].tolist()
+        # finite, and an attitude error whose rotation is finite too (a diverging filter — a
+        # forced negative variance — reached errors whose square overflows)
+        if not (np.isfinite(ekf.x).all() and np.isfinite(ekf.P).all()
+                and math.isfinite(dx * dx + dy * dy + dz * dz)):
             ekf.x, ekf.P = x_before, p_before
             self._rejected["update"] += 1
             return False
-        dx, dy, dz = ekf.x[ATTITUDE_ERROR]
         self._q = quat_normalize(quat_multiply(_rotation_quat(dx, dy, dz), self._q))
         ekf.x[ATTITUDE_ERROR] = 0.0
         self._apply_forced()

@@ -40,7 +40,7 @@ class MeasurementNoise:
     """1σ measurement noises (SI) and the gates that decide when a measurement is used."""
 
     gps_position_m: tuple[float, float, float]
-    gps_velocity_m_s: tuple[float, float, float]
+    gps_velocity_m_s: tuple[float, float]      # north, east: no vertical velocity on the link
     lidar_m: float
     mag_heading_rad: float
     accel_tilt_m_s2: float
@@ -100,10 +100,10 @@ def _read_process(t: ConfigTable) -> ProcessNoise:
 
 def _read_measurement(t: ConfigTable) -> MeasurementNoise:
     gps_pos = t.vector("gps_position_m", 3, 0.0, 100.0, lo_open=True)
-    gps_vel = t.vector("gps_velocity_m_s", 3, 0.0, 100.0, lo_open=True)
+    gps_vel = t.vector("gps_velocity_m_s", 2, 0.0, 100.0, lo_open=True)
     config = MeasurementNoise(
         gps_position_m=(gps_pos[0], gps_pos[1], gps_pos[2]),
-        gps_velocity_m_s=(gps_vel[0], gps_vel[1], gps_vel[2]),
+        gps_velocity_m_s=(gps_vel[0], gps_vel[1]),
         lidar_m=_positive(t, "lidar_m", 10.0),
         mag_heading_rad=_positive_deg(t, "mag_heading_deg", 180.0),
         accel_tilt_m_s2=_positive(t, "accel_tilt_m_s2", 100.0),

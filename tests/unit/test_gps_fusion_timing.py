@@ -202,3 +202,39 @@ def test_every_shipped_link_file_can_be_named() -> None:
     assert set(LINK_FILTERS) == {p.stem for p in (config_dir() / "filters").glob("*.toml")}
     for name in LINK_FILTERS:
         load_named_link_filter_config(name)
+
+
+def _climb_truth(t: float) -> tuple[float, float]:
+    """(down m, vertical acceleration m/s², NED) of a 5 m climb: hover at 3 m to 2 s, 1 m/s²
+    up for 1 s, 1 m/s for 4 s, 1 m/s² braking for 1 s, hover at 8 m."""
+    if t < 2.0:
+        return -3.0, 0.0
+    if t < 3.0:
+        return -3.0 - 0.5 * (t - 2.0) ** 2, -1.0
+    if t < 7.0:
+        return -3.5 - (t - 3.0), 0.0
+    if t < 8.0:
+        return -7.5 - (t - 7.0) + 0.5 * (t - 7.0) ** 2, 1.0
+    return -8.0, 0.0
+
+
+def test_a_climb_on_gnss_alone_is_not_held_back_by_the_links_zero_vertical_velocity() -> None:
+    """A 5 m climb at 1 m/s with GNSS as the only height source (above a rangefinder's range):
+    the fixes carry the link's down velocity 0.0 (GPS_RAW_INT has ground speed and course only,
+    companion/link/decode.py). Pass: the filter's height stays within 0.05 m of the truth
+    (measured 0.003 m); fusing that 0.0 as a measurement, as the filter once did, held the
+    vertical velocity toward zero and left the height 2.66 m behind in the climb."""
+    bf = BranchFilter(load_named_filter_config(), ORIGIN, 0.0, position_ned=(0.0, 0.0, -3.0))
+    worst, n_gps = 0.0, 0
+    for k in range(int(10.0 / IMU_DT_S) + 1):
+        t = k * IMU_DT_S
+        down, a_down = _climb_truth(t)
+        bf.predict_imu(ImuSample(t, 0, (0.0, 0.0, a_down - GRAVITY_M_S2), (0.0, 0.0, 0.0)))
+        if k % round(MAG_DT_S / IMU_DT_S) == 0:
+            bf.update_mag(MagSample(t, 0, (0.22, 0.0, -0.5)))
+        if t + 1e-9 >= (n_gps + 1) * GPS_DT_S:
+            n_gps += 1
+            lat, lon, alt = ORIGIN.to_geodetic(0.0, 0.0, down)
+            bf.update_gps(GpsSample(t, 0, lat, lon, alt, (0.0, 0.0, 0.0), 3, 14, 0.8))
+        worst = max(worst, abs(bf.pose()[2] - down))
+    assert worst <= 0.05, worst
