@@ -13,7 +13,10 @@ companion does for a yaw-free entry), hovers 20 s after the last failure, lands,
 JSON line: the horizontal |SIMSTATE − hover point| max / RMS (m) from the first failure to the
 LAND, the altitude range (GLOBAL_POSITION_INT, m), SIMSTATE's largest |roll|, |pitch| (°) and
 |yaw rate| (°/s) after the last failure, SITL's ground contacts, the script's STATUSTEXTs and
-the largest scripting heap reported (bytes, with ``--scr-debug``).
+the largest scripting heap reported (bytes, with ``--scr-debug``). ``--param NAME=VALUE``
+adds a default parameter (e.g. LOG_BITMASK=180223: PIDR/PIDP/RATE at 400 Hz in the dataflash
+log; MOT_THST_EXPO=0.65: the octa-quad motors' thrust curve); ``--keep DIR`` copies the
+autopilot's working directory, with its ``logs/*.BIN``, to DIR before it is removed.
 
     python scripts/ardupilot_octa_mixer_probe.py --mul 0.5 [--switch-after 1] [--servo 5]
     python scripts/ardupilot_octa_mixer_probe.py --mul 0 --servo 1 --servo 7 --servo 3 \
@@ -94,7 +97,8 @@ class Probe:
 
 def fly(binary: str, instance: int, mul: float, servos: list[int], every_s: float,
         switch_after: float | None, land_at_switch: bool = False, yaw_free: bool = True,
-        scr_debug: bool = False) -> dict:
+        scr_debug: bool = False, params: dict[str, float] | None = None,
+        keep: Path | None = None) -> dict:
     vehicle = load_named_vehicle("modulo_x8")
     table = vehicle_table(vehicle)
     assert table is not None
@@ -103,6 +107,8 @@ def fly(binary: str, instance: int, mul: float, servos: list[int], every_s: floa
     if scr_debug:
         with (work / PARM_PATH).open("a") as parm:
             parm.write("SCR_DEBUG_OPTS 2\n")
+    with (work / PARM_PATH).open("a") as parm:
+        parm.writelines(f"{name} {value:g}\n" for name, value in (params or {}).items())
     shared = Path(binary).resolve().parent.parent / "default_params"
     (work / "octa.parm").write_text("FRAME_CLASS 4\nFRAME_TYPE 1\n")
     defaults = [shared / "copter.parm", config_dir() / "ardupilot" / "ftc_sensors.parm",
@@ -153,6 +159,9 @@ def fly(binary: str, instance: int, mul: float, servos: list[int], every_s: floa
         probe.pump(20.0)
     finally:
         os.killpg(proc.pid, 9)
+        proc.wait(10)
+        if keep is not None:
+            shutil.copytree(work, keep, dirs_exist_ok=True)
         shutil.rmtree(work, ignore_errors=True)
     scale = math.cos(math.radians(lat0))
     window = [r for r in probe.track if failed_at <= r[0] <= land_at]
@@ -160,7 +169,8 @@ def fly(binary: str, instance: int, mul: float, servos: list[int], every_s: floa
               for r in window]
     after = [a for a in probe.attitude if a[0] >= last_at]
     heap = [int(h.group(1)) for _, x in probe.texts if (h := HEAP.search(x))]
-    return {"mul": mul, "servos": servos, "switch_after_s": switch_after,
+    return {"mul": mul, "servos": servos, "failed_at_boot_s": round(failed_at, 2),
+            "switch_after_s": switch_after,
             "land_at_switch": land_at_switch, "yaw_free": yaw_free,
             "max_m": round(max(errors), 3),
             "rms_m": round(math.sqrt(sum(e * e for e in errors) / len(errors)), 3),
@@ -189,12 +199,25 @@ def main(argv: list[str] | None = None) -> int:
                         help="the script without its yaw-free entries")
     parser.add_argument("--scr-debug", action="store_true",
                         help="SCR_DEBUG_OPTS 2: report the scripting heap")
+    parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                        help="an extra default parameter (repeatable), e.g. LOG_BITMASK=180223")
+    parser.add_argument("--keep", type=Path, metavar="DIR",
+                        help="copy the autopilot's working directory (logs/*.BIN) to DIR")
     parser.add_argument("--instance", type=int, default=27, help="arducopter -I N")
     args = parser.parse_args(argv)
+    params = {}
+    for item in args.param:
+        name, sep, value = item.partition("=")
+        try:
+            params[name] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep or not name:
+            parser.error(f"--param {item!r}: expected NAME=VALUE with a numeric VALUE")
     binary = os.environ.get("ARDUPILOT_SITL", str(ROOT.parent / "shared/ardupilot/bin/arducopter"))
     print(json.dumps(fly(binary, args.instance, args.mul, args.servo or [5], args.every,
                          args.switch_after, args.land_at_switch, not args.no_yaw_free,
-                         args.scr_debug)))
+                         args.scr_debug, params, args.keep)))
     return 0
 
 

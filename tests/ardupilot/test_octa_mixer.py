@@ -49,6 +49,14 @@ SWITCH_LIMIT_S = 2.0
 HIT = re.compile(r"SIM Hit ground at ([0-9.]+) m/s")
 #: a ground contact faster than this is a crash (a LAND touches down at ≈ 0.5 m/s), m/s
 CRASH_M_S = 2.0
+#: MOT_THST_EXPO of SITL's octa-quad motors, for the scripted autopilot (copter-octaquad.parm
+#: sets 0). The script's throttle factors are thrusts, right only where ArduPilot's thrust
+#: linearisation is the motors' (README "Octorotor FTC on ArduPilot"). Identified from
+#: ArduPilot's log: hover at SERVO 1591 µs on eight motors, 1837 µs on four (MOT_SPIN_MIN
+#: 0.15, MAX 0.95: thrust commands 0.551, 0.859) → (1 − e)·0.859 + e·0.859² = 2·((1 − e)·0.551
+#: + e·0.551²) → e = 0.65, SITL's SIM_Frame default propExpo. With EXPO 0 the {5, 6} entry's
+#: unequal hover needed a pitch trim of −0.114 from the rate integrator.
+OCTA_THRUST_EXPO = 0.65
 
 
 def _scenario(tmp_path: Path, duration_s: float):
@@ -61,10 +69,13 @@ def _scenario(tmp_path: Path, duration_s: float):
 
 
 def _mixer_files(tmp_path_factory, yaw_free: bool) -> Path:
+    """The generated script and parameter file, and the octa-quad's thrust curve
+    (OCTA_THRUST_EXPO), in a fresh directory."""
     out = tmp_path_factory.mktemp("ftc_mixer")
     table = vehicle_table(VEHICLE)
     assert table is not None
     write_files(VEHICLE, table, out, yaw_free=yaw_free)
+    (out / "octa_thrust_curve.parm").write_text(f"MOT_THST_EXPO {OCTA_THRUST_EXPO}\n")
     return out
 
 
@@ -102,13 +113,15 @@ def _switch(holder: list[ArduCopter], scripts: Path | None) -> None:
 def _scripted(holder: list[ArduCopter], files: Path) -> Iterator[tuple[ArduCopter, SimParams]]:
     _switch(holder, files / "scripts")
     yield from _on_the_ground(holder, "octa-quad", speedup=OCTA_SPEEDUP,
-                              extra_defaults=(files / "ftc_mixer.parm",),
+                              extra_defaults=(files / "ftc_mixer.parm",
+                                              files / "octa_thrust_curve.parm"),
                               scripts=files / "scripts")
 
 
 @pytest.fixture
 def scripted(octa_holder_mixer, mixer_files) -> Iterator[tuple[ArduCopter, SimParams]]:
-    """The octa-quad with ftc_mixer.lua and ftc_mixer.parm, on the ground, disarmed."""
+    """The octa-quad with ftc_mixer.lua, ftc_mixer.parm and its motors' thrust curve
+    (OCTA_THRUST_EXPO), on the ground, disarmed."""
     yield from _scripted(octa_holder_mixer, mixer_files)
 
 
@@ -261,11 +274,10 @@ def test_two_layer_pair_keeps_flying_on_the_script(scripted, tmp_path: Path) -> 
 
 
 LAYER = [(3.0, 8), (11.0, 2), (19.0, 4), (27.0, 6)]   # SERVO5, 6, 7, 8: the top layer
-#: horizontal bound while the top layer is lost motor by motor (m). The issue asks 0.15
-#: (ArduPilot alone: 0.33); measured 0.362–0.383 m in 5 runs with the ≈ 0.8 s detection,
-#: 0.218 m (RMS 0.074) with issue 15's complete-loss detection (0.20–0.26 s; 1 unstarved run,
-#: a second, starved, 0.221 m) — still not met, so the test holds 0.5 m
-LAYER_LIMIT_M = 0.5
+#: horizontal bound while the top layer is lost motor by motor (m): the issue's (ArduPilot
+#: alone: 0.33). Measured 0.362–0.383 m in 5 runs with the ≈ 0.8 s detection, 0.202–0.218 m
+#: with the complete-loss detection and MOT_THST_EXPO 0, 0.128–0.142 m with OCTA_THRUST_EXPO
+LAYER_LIMIT_M = 0.15
 
 
 @pytest.mark.slow     # CI's tier runs without it: in 3 of 4 CI rehearsals an octa-quad flight
