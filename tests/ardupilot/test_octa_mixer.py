@@ -32,7 +32,7 @@ from companion.app.scenario import load_scenario
 from companion.control.ardupilot_mixer import vehicle_table, write_files
 from companion.model.params import load_named_vehicle
 
-from .conftest import (OCTA_SPEEDUP, ArduCopter, Mission, SimParams, _killed_at_the_end,
+from .conftest import (LINK_FILTERS, OCTA_SPEEDUP, ArduCopter, Mission, SimParams, _killed_at_the_end,
                        set_mode, take_off,
                        _on_the_ground)
 from .test_flights import _report
@@ -171,7 +171,7 @@ def _fly(copter: ArduCopter, sim: SimParams, tmp_path: Path, duration_s: float,
     began = time.monotonic()
     try:
         result = run_live(copter.url, _scenario(tmp_path, duration_s), tmp_path / "run",
-                          status=clock.status, max_duration_s=150.0)
+                          status=clock.status, max_duration_s=150.0, link_filters=LINK_FILTERS)
     finally:
         done.set()
     wall = time.monotonic() - began
