@@ -32,9 +32,8 @@ from companion.app.scenario import load_scenario
 from companion.control.ardupilot_mixer import vehicle_table, write_files
 from companion.model.params import load_named_vehicle
 
-from .conftest import (LINK_FILTERS, OCTA_SPEEDUP, ArduCopter, Mission, SimParams, _killed_at_the_end,
-                       set_mode, take_off,
-                       _on_the_ground)
+from .conftest import (LINK_FILTERS, OCTA_SPEEDUP, ArduCopter, Mission, SimParams,
+                       _killed_at_the_end, _on_the_ground, set_mode, take_off)
 from .test_flights import _report
 from .test_recovery import _starved
 
