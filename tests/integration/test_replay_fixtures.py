@@ -59,18 +59,16 @@ def test_gps1_glitch_is_identified_as_gps1_hardware_on_b1(summaries) -> None:
     assert summary["metrics"]["voter_error_max_m"] < 0.5     # the jump never reached the vote
 
 
-def test_told_ardupilots_receiver_lag_the_vote_is_closer_to_the_truth(tmp_path) -> None:
+def test_told_ardupilots_receiver_lag_the_vote_is_closer_to_the_truth(summaries,
+                                                                       tmp_path) -> None:
     """``ftc replay --link-filters ardupilot`` on the real-ArduPilot U-path log (GPS fixes
     stamped on reception, SIM_GPS1_LAG_MS 0.1 s after the measurement): the voted position's
-    RMS error against SIMSTATE is at least 15 % below the replay that takes the stamps as the
-    measurement times (measured 0.024 against 0.031 m), and neither raises an event."""
-    rms = {}
-    for link in ("none", "ardupilot"):
-        out = tmp_path / link
-        assert main(["replay", str(FIXTURES / "ardupilot_quad_dual_sensors_upath.tlog"),
-                     "--vehicle", "ardupilot_sitl_quad", "--out", str(out),
-                     "--link-filters", link]) == 0
-        summary = json.loads((out / "summary.json").read_text())
-        assert summary["events"] == []
-        rms[link] = summary["metrics"]["voter_error_rms_m"]
-    assert rms["ardupilot"] <= 0.85 * rms["none"], rms
+    RMS error against SIMSTATE is at least 15 % below the default replay's, which takes the
+    stamps as the measurement times (measured 0.024 against 0.031 m), and it raises no event."""
+    name = "ardupilot_quad_dual_sensors_upath"
+    assert main(["replay", str(FIXTURES / f"{name}.tlog"), "--vehicle", LOGS[name],
+                 "--out", str(tmp_path), "--link-filters", "ardupilot"]) == 0
+    told = json.loads((tmp_path / "summary.json").read_text())
+    assert told["events"] == []
+    rms = (told["metrics"]["voter_error_rms_m"], summaries[name]["metrics"]["voter_error_rms_m"])
+    assert rms[0] <= 0.85 * rms[1], rms
