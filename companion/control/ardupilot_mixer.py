@@ -79,11 +79,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import linprog
 
 from companion.control.allocation import Allocator
 from companion.control.mixing import (VEHICLE, YAW_FREE_AXES, MixingEntry, MixingTable,
-                                      YawFreeEntry, reallocation, yaw_free_entries)
+                                      YawFreeEntry, lowest_peak, reallocation,
+                                      yaw_free_entries)
 from companion.model.params import VehicleParams
 from companion.model.servo_map import ServoMap
 
@@ -148,16 +148,10 @@ def headroom_hover(vehicle: VehicleParams, failed: frozenset[int]) -> np.ndarray
     docstring), or None when no hover within f_max exists."""
     b = vehicle.effectiveness_matrix()
     healthy = np.array([i + 1 not in failed for i in range(vehicle.n_motors)])
-    n = int(healthy.sum())
     wrench = np.array([vehicle.weight_n, 0.0, 0.0, 0.0])
-    # variables [f_healthy, s]: minimise s with B·f = wrench, 0 ≤ f ≤ s ≤ f_max
-    peak = linprog(np.r_[np.zeros(n), 1.0],
-                   A_ub=np.hstack([np.eye(n), -np.ones((n, 1))]), b_ub=np.zeros(n),
-                   A_eq=np.hstack([b[:, healthy], np.zeros((4, 1))]), b_eq=wrench,
-                   bounds=[(0.0, None)] * n + [(0.0, vehicle.rotor.f_max_n)], method="highs")
-    if peak.status != 0:
+    bound = lowest_peak(b[:, healthy], wrench, vehicle.rotor.f_max_n)
+    if bound is None:
         return None
-    bound = min(vehicle.rotor.f_max_n, float(peak.x[-1]) * (1.0 + 1e-9))
     result = Allocator(b, 0.0, bound).allocate(wrench, effectiveness=healthy.astype(float))
     return result.commands if result.feasible else None
 
@@ -175,33 +169,34 @@ def ardupilot_factors(vehicle: VehicleParams, entry: MixingEntry,
     hover = headroom_hover(vehicle, entry.failed) if entry.feasible else None
     if hover is None:
         raise ValueError(f"no reallocation for failed motors {sorted(entry.failed)}")
-    healthy = np.array([i + 1 not in entry.failed for i in range(vehicle.n_motors)])
-    u_max = np.full(vehicle.n_motors, vehicle.rotor.f_max_n)
-    wrench = np.array([vehicle.weight_n, 0.0, 0.0, 0.0])
-    p, _ = reallocation(vehicle.effectiveness_matrix(), hover, healthy,
-                        np.zeros(vehicle.n_motors), u_max, wrench)
-    torque = p[:, 1:] * _scales(nominal)
-    throttle = hover / vehicle.hover_thrusts_n()
-    servo_map = vehicle.servo_map
-    columns = [servo_map.to_servo(np.round(col, 12) + 0.0) for col in (*torque.T, throttle)]
-    return ArduPilotFactors(failure_mask(entry.failed, servo_map), entry.failed, *columns)
+    return _factors(vehicle, entry.failed, hover, nominal, axes=4)
 
 
 def yaw_free_factors(vehicle: VehicleParams, entry: YawFreeEntry,
                      nominal: MixingEntry) -> ArduPilotFactors:
     """A yaw-free entry's factors in ``vehicle``'s ArduPilot motor order (module docstring)."""
-    hover = np.array(entry.hover_n)
-    healthy = np.array([i + 1 not in entry.failed for i in range(vehicle.n_motors)])
-    b = vehicle.effectiveness_matrix()[:YAW_FREE_AXES]
-    wrench = np.r_[vehicle.weight_n, np.zeros(YAW_FREE_AXES - 1)]
-    p, _ = reallocation(b, hover, healthy, np.zeros(vehicle.n_motors),
-                        np.full(vehicle.n_motors, vehicle.rotor.f_max_n), wrench)
-    torque = p[:, 1:] * _scales(nominal)[:YAW_FREE_AXES - 1]
-    columns = [vehicle.servo_map.to_servo(np.round(col, 12) + 0.0)
-               for col in (*torque.T, np.zeros(vehicle.n_motors),
-                           hover / vehicle.hover_thrusts_n())]
-    return ArduPilotFactors(failure_mask(entry.failed, vehicle.servo_map), entry.failed,
-                            *columns, yaw_free=True)
+    return _factors(vehicle, entry.failed, np.array(entry.hover_n), nominal,
+                    axes=YAW_FREE_AXES)
+
+
+def _factors(vehicle: VehicleParams, failed: frozenset[int], hover: np.ndarray,
+             nominal: MixingEntry, axes: int) -> ArduPilotFactors:
+    """The factors about ``hover`` (N per motor, our order) with ``failed`` motors: throttle
+    ``hover / F_hover``, torque columns of the reallocation over B's first ``axes`` rows
+    (4: thrust, roll, pitch, yaw; :data:`YAW_FREE_AXES`: yaw given up, its factors 0) on the
+    nominal per-axis scale (module docstring)."""
+    n = vehicle.n_motors
+    healthy = np.array([i + 1 not in failed for i in range(n)])
+    wrench = np.r_[vehicle.weight_n, np.zeros(axes - 1)]
+    p, _ = reallocation(vehicle.effectiveness_matrix()[:axes], hover, healthy, np.zeros(n),
+                        np.full(n, vehicle.rotor.f_max_n), wrench)
+    torque = p[:, 1:] * _scales(nominal)[:axes - 1]
+    yaw = (np.zeros(n),) if axes < 4 else ()
+    servo_map = vehicle.servo_map
+    columns = [servo_map.to_servo(np.round(col, 12) + 0.0)
+               for col in (*torque.T, *yaw, hover / vehicle.hover_thrusts_n())]
+    return ArduPilotFactors(failure_mask(failed, servo_map), failed, *columns,
+                            yaw_free=axes < 4)
 
 
 def script_factors(vehicle: VehicleParams, table: MixingTable) -> list[ArduPilotFactors]:

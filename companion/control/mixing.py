@@ -304,6 +304,19 @@ class YawFreeEntry:
     thrust_margin: float
 
 
+def lowest_peak(b_healthy: np.ndarray, wrench: np.ndarray, f_max_n: float) -> float | None:
+    """The lowest peak thrust ``p`` (N) over the healthy motors' thrusts f with
+    ``b_healthy·f = wrench`` and ``0 ≤ f ≤ p ≤ f_max_n`` (an LP; columns of B for the healthy
+    motors, any of its rows), 1e-9 relative above the LP's optimum so that a solver bounded by
+    it finds that hover again; None when no such hover exists."""
+    rows, n = b_healthy.shape
+    # variables [f, p]: minimise p with B·f = wrench, f − p ≤ 0
+    x = _linprog(np.r_[np.zeros(n), 1.0], A_ub=np.hstack([np.eye(n), -np.ones((n, 1))]),
+                 b_ub=np.zeros(n), A_eq=np.hstack([b_healthy, np.zeros((rows, 1))]),
+                 b_eq=wrench, bounds=[(0.0, None)] * n + [(0.0, f_max_n)])
+    return None if x is None else min(f_max_n, float(x[-1]) * (1.0 + 1e-9))
+
+
 def _linprog(c: np.ndarray, **kwargs) -> np.ndarray | None:
     """The solution of a HiGHS LP (:func:`scipy.optimize.linprog`), None if infeasible."""
     res = linprog(c, method="highs", **kwargs)
@@ -331,12 +344,8 @@ def yaw_free_entry(params: VehicleParams, failed: frozenset[int]) -> YawFreeEntr
     if x is None or x[-1] < YAW_FREE_MIN_MARGIN:
         return None
     margin = float(x[-1])
-    # variables [f, p]: minimise p with B3·f = hover, f − p ≤ 0
-    x = _linprog(np.r_[np.zeros(n), 1.0], A_ub=np.hstack([np.eye(n), -np.ones((n, 1))]),
-                 b_ub=np.zeros(n), A_eq=np.hstack([b3, none]), b_eq=hover,
-                 bounds=[(0.0, None)] * n + [(0.0, f_max)])
-    assert x is not None, "a margin above 1 has a hover"
-    peak = min(f_max, float(x[-1]) * (1.0 + 1e-9))
+    peak = lowest_peak(b3, hover, f_max)
+    assert peak is not None, "a margin above 1 has a hover"
     # variables [f, z]: minimise z with B3·f = hover, ±yaw·f − z ≤ 0, 0 ≤ f ≤ peak
     x = _linprog(np.r_[np.zeros(n), 1.0], A_ub=np.vstack([np.r_[yaw, -1.0], np.r_[-yaw, -1.0]]),
                  b_ub=np.zeros(2), A_eq=np.hstack([b3, none]), b_eq=hover,
